@@ -96,10 +96,14 @@ class _Worker:
                                                               mesh=mesh)
         return self.objects[obj_id]
 
+    def other_masks(self, scene_id: int, im_id: int, gt_idx: int) -> list[np.ndarray]:
+        """GT visible masks of the image's annotated objects other than the target (for the mask diagnosis)."""
+        return [self.ds.mask_visib(scene_id, im_id, i) for i in range(len(self.ds.gt(scene_id, im_id))) if i != gt_idx]
+
     def __call__(self, pair) -> dict:
         from oryon.data.pairs import gt_correspondences
         from oryon.data.prompts import prompt_variant
-        from oryon.metrics import camera_distance, pair_ious, score_relative_pose
+        from oryon.metrics import camera_distance, mask_outcome, pair_ious, pair_mask_outcomes, score_relative_pose
         from oryon.pipeline import solve_pose
 
         cfg, ds = self.cfg, self.ds
@@ -133,12 +137,15 @@ class _Worker:
                                      view_q.depth, self.metrics_cfg)
         timings["metrics"] = time.perf_counter() - t0
         ious = pair_ious(result.mask_a, gt_a, result.mask_q, gt_q)
+        outcomes = pair_mask_outcomes(
+            mask_outcome(result.mask_a, gt_a, self.other_masks(pair.scene_a, pair.im_a, pair.gt_idx_a)),
+            mask_outcome(result.mask_q, gt_q, self.other_masks(pair.scene_q, pair.im_q, pair.gt_idx_q)))
         return {
             "pair_id": pair.pair_id, "obj_id": int(pair.obj_id), "prompt": prompt,
             "T_pred": None if result.T_aq is None else result.T_aq.tolist(),
             "T_gt": np.asarray(pair.T_aq).tolist(),
             **{k: v for k, v in scores.items()},
-            **ious,
+            **ious, **outcomes,
             "cam_distance_mm": camera_distance(T_gt_a, T_gt_q),
             "n_matches": int(len(result.matches)), "n_inliers": int(np.sum(result.inliers)),
             "confidence": float(result.confidence), "reason": result.reason,
@@ -173,7 +180,7 @@ def evaluate(data_root: str | Path, out_dir: str | Path, cfg: EvalConfig | None 
     from oryon.data.pairs import load_pairs
     from oryon.evaluation.plots import sensitivity_plots
     from oryon.evaluation.tables import results_table
-    from oryon.metrics import summarize
+    from oryon.metrics import mask_outcome_table, summarize, summarize_mask_outcomes
 
     cfg = (cfg or EvalConfig()).validate()
     data_root, out = Path(data_root), Path(out_dir)
@@ -213,8 +220,9 @@ def evaluate(data_root: str | Path, out_dir: str | Path, cfg: EvalConfig | None 
     summary["seconds_per_pair"] = float(np.mean([sum(r["timings"].values()) for r in per_pair]))
     summary["seconds_per_stage"] = {k: float(np.mean([r["timings"].get(k, 0.0) for r in per_pair])) for k in stage_keys}
     summary["wall_seconds_this_run"] = elapsed
+    summary["mask_outcomes"] = summarize_mask_outcomes(per_pair)
     summary |= cfg.table_row()
     write_json_atomic(out / "summary.json", summary)
-    (out / "table.md").write_text(results_table([summary]))
+    (out / "table.md").write_text(results_table([summary]) + "\n" + mask_outcome_table(summary["mask_outcomes"]))
     sensitivity_plots(per_pair, out)
     return summary

@@ -1,5 +1,14 @@
 """Pose and mask metrics: BOP'19 VSD / MSSD / MSPD / AR, ADD(S)-0.1d, mask IoU."""
-from oryon.metrics.masks import mask_iou, mean_iou, pair_ious
+from oryon.metrics.masks import (
+    MASK_OUTCOMES,
+    mask_iou,
+    mask_outcome,
+    mask_outcome_table,
+    mean_iou,
+    pair_ious,
+    pair_mask_outcomes,
+    summarize_mask_outcomes,
+)
 from oryon.metrics.pose import (
     add,
     add_or_adds,
@@ -27,9 +36,9 @@ from oryon.metrics.recall import (
 from oryon.metrics.vsd import VSD_TAUS, depth_to_distance, visibility_mask, vsd, vsd_errors
 
 __all__ = [
-    "ADD_THRESHOLD", "MSPD_THRESHOLDS", "MSSD_THRESHOLDS", "VSD_TAUS", "VSD_THRESHOLDS",
+    "ADD_THRESHOLD", "MASK_OUTCOMES", "MSPD_THRESHOLDS", "MSSD_THRESHOLDS", "VSD_TAUS", "VSD_THRESHOLDS",
     "EvalObject", "MetricsConfig",
     "add", "add_or_adds", "adds", "camera_distance", "depth_to_distance", "has_symmetry", "mask_iou",
-    "mean_iou", "mspd", "mssd", "pair_ious", "pose_errors", "query_pose_from_relative", "recalls_from_errors",
-    "score_pose", "score_relative_pose", "summarize", "symmetry_transforms", "visibility_mask", "vsd", "vsd_errors",
+    "mask_outcome", "mask_outcome_table", "mean_iou", "mspd", "mssd", "pair_ious", "pair_mask_outcomes", "pose_errors", "query_pose_from_relative", "recalls_from_errors",
+    "score_pose", "score_relative_pose", "summarize", "summarize_mask_outcomes", "symmetry_transforms", "visibility_mask", "vsd", "vsd_errors",
 ]
