@@ -1,0 +1,271 @@
+"""Depth-aware mask refinement (`--set mask_refine=depth`): snap a predicted object probability map
+to the RGB-D segments of the view.
+
+The network's mask often covers only part of an unseen object, or spills onto a neighbour. Depth
+knows where objects end: a view is split into segments (the supporting plane found by RANSAC on the
+back-projected depth is removed; the rest is cut into 3D connected components of a pixel-grid graph
+whose edges break at depth jumps and at concave creases, where an object touches another or the
+table), each segment is scored by the network's mean probability, and the object's segments are
+kept whole: those whose mean probability reaches `keep_threshold`, and always the one that holds
+most of the network's own mask.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from oryon.data.view import View
+from oryon.errors import OryonInputError
+
+MASK_REFINE_MODES = ("none", "depth")
+NOT_SEGMENTED = -1
+
+
+@dataclass
+class MaskRefineConfig:
+    """Settings of the depth-aware refinement (ours; the paper thresholds the network's mask only).
+
+    work_width: the segmentation runs on the view resized to this width (px); the mask comes back at
+        full size.
+    plane_inlier_mm: a point within this distance of the supporting plane, whose normal is within
+        plane_normal_deg of the plane's, belongs to the plane.
+    plane_iterations: RANSAC hypotheses for the plane; min_plane_fraction: the best plane is removed only
+        when it holds at least this share of the valid depth pixels.
+    depth_jump: neighbours whose depths differ by more than this fraction of their depth are cut apart.
+    concave_deg: neighbours on a concave crease whose normals differ by more than this are cut apart.
+    normal_step_px: normals from depth differences over this many pixels (at work resolution).
+    bridge_px: segments are grown from the pixels further than this from every break (px at work
+        resolution), so that bridges up to about twice as wide do not join two objects.
+    keep_threshold: segments whose mean probability reaches this are kept.
+    min_segment_px: a segment smaller than this (at work resolution) is kept only by its mean
+        probability, never as the one holding most of the network's mask.
+    max_segment_mm: a segment whose 3D bounding box diagonal exceeds this is scene structure (floor,
+        wall), not an object: only the network's own mask is kept there.
+    border_px: pixels outside every object segment (plane, missing depth, structure) keep the network's
+        mask within this distance (px at work resolution) of the kept segments, e.g. an object's base.
+    seed: RANSAC sampling seed (the refinement is deterministic).
+    """
+
+    work_width: int = 320
+    plane_inlier_mm: float = 6.0
+    plane_normal_deg: float = 25.0
+    plane_iterations: int = 200
+    min_plane_fraction: float = 0.1
+    depth_jump: float = 0.03
+    concave_deg: float = 30.0
+    normal_step_px: int = 2
+    bridge_px: int = 1
+    keep_threshold: float = 0.5
+    min_segment_px: int = 20
+    max_segment_mm: float = 600.0
+    border_px: int = 2
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.work_width < 16:
+            raise OryonInputError(f"refine.work_width must be >= 16 px, got {self.work_width}")
+        if not 0.0 <= self.keep_threshold <= 1.0:
+            raise OryonInputError(f"refine.keep_threshold must be in 0..1, got {self.keep_threshold}")
+        if self.plane_iterations < 1 or self.normal_step_px < 1:
+            raise OryonInputError("refine.plane_iterations and refine.normal_step_px must be >= 1")
+
+
+@dataclass
+class Segments:
+    """RGB-D segments of one view at work resolution (h, w).
+
+    labels: (h, w) int, segment id 0..n-1, NOT_SEGMENTED (-1) for the plane and missing depth.
+    plane: (h, w) bool, the supporting plane's pixels (all False when none was found).
+    structure: (n,) bool per segment, True when it is too large in 3D to be an object.
+    """
+
+    labels: np.ndarray
+    plane: np.ndarray
+    structure: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return len(self.structure)
+
+
+def point_map(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(H, W, 3) camera points in mm of every pixel (0 where depth is missing)."""
+    H, W = depth.shape
+    u, v = np.meshgrid(np.arange(W), np.arange(H))
+    z = depth.astype(np.float64)
+    return np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=-1)
+
+
+def normal_map(points: np.ndarray, valid: np.ndarray, step: int) -> np.ndarray:
+    """(H, W, 3) unit normals facing the camera, from central differences over `step` pixels
+    (zero where a difference needs a pixel without depth)."""
+    pad = np.pad(points, ((step, step), (step, step), (0, 0)), mode="edge")
+    vpad = np.pad(valid, step, mode="constant")
+    H, W = valid.shape
+    s = slice(step, step + H), slice(step, step + W)
+
+    def shifted(a, dv, du):
+        return a[step + dv: step + dv + H, step + du: step + du + W]
+
+    dx = shifted(pad, 0, step) - shifted(pad, 0, -step)
+    dy = shifted(pad, step, 0) - shifted(pad, -step, 0)
+    ok = valid & shifted(vpad, 0, step) & shifted(vpad, 0, -step) & shifted(vpad, step, 0) & shifted(vpad, -step, 0)
+    n = np.cross(dx, dy)
+    n *= np.where(np.sum(n * pad[s], axis=-1, keepdims=True) > 0, -1.0, 1.0)  # face the camera (at the origin)
+    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    return np.where(ok[..., None] & (norm > 0), n / np.maximum(norm, 1e-12), 0.0)
+
+
+def fit_plane_ransac(points: np.ndarray, inlier_mm: float, iterations: int, rng: np.random.Generator,
+                     max_points: int = 4000) -> tuple[np.ndarray, float] | None:
+    """Dominant plane of (N, 3) points (mm) by RANSAC, refined by least squares on its inliers.
+
+    Returns (unit normal (3,), offset d) with n . x + d = 0, or None for fewer than 3 points.
+    """
+    if len(points) < 3:
+        return None
+    sample = points[rng.choice(len(points), min(max_points, len(points)), replace=False)]
+    triples = sample[rng.integers(0, len(sample), (iterations, 3))]
+    normals = np.cross(triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0])
+    length = np.linalg.norm(normals, axis=1)
+    good = length > 1e-9
+    if not good.any():
+        return None
+    normals = normals[good] / length[good, None]
+    offsets = -np.sum(normals * triples[good, 0], axis=1)
+    counts = (np.abs(sample @ normals.T + offsets) < inlier_mm).sum(axis=0)
+    best = int(np.argmax(counts))
+    inliers = sample[np.abs(sample @ normals[best] + offsets[best]) < inlier_mm]
+    centre = inliers.mean(axis=0)
+    normal = np.linalg.svd(inliers - centre, full_matrices=False)[2][-1]
+    return normal, float(-normal @ centre)
+
+
+def rgbd_segments(depth: np.ndarray, K: np.ndarray, cfg: MaskRefineConfig) -> Segments:
+    """Split a depth image into the supporting plane and 3D connected components of the rest.
+
+    Args:
+        depth: (h, w) depth in mm (0 = missing), already at work resolution; K: its (3, 3) intrinsics.
+    """
+    valid = depth > 0
+    points = point_map(depth, K)
+    normals = normal_map(points, valid, cfg.normal_step_px)
+    has_normal = np.any(normals != 0, axis=-1)
+
+    plane = np.zeros_like(valid)
+    rng = np.random.default_rng(cfg.seed)
+    fit = fit_plane_ransac(points[valid & has_normal], cfg.plane_inlier_mm, cfg.plane_iterations, rng)
+    if fit is not None:
+        n, d = fit
+        cos_tol = np.cos(np.radians(cfg.plane_normal_deg))
+        candidate = valid & (np.abs(points @ n + d) < cfg.plane_inlier_mm) & (np.abs(normals @ n) >= cos_tol)
+        if candidate.sum() >= cfg.min_plane_fraction * valid.sum():
+            plane = candidate
+    nodes = valid & ~plane
+
+    # edges to the right and down neighbours: the surface continues, or it breaks (a depth jump or a
+    # concave crease, where an object meets another or the table)
+    breaks = np.zeros_like(valid)
+    links = []
+    cos_concave = np.cos(np.radians(cfg.concave_deg))
+    for dv, du in ((0, 1), (1, 0)):
+        a = (slice(0, depth.shape[0] - dv), slice(0, depth.shape[1] - du))
+        b = (slice(dv, None), slice(du, None))
+        both = nodes[a] & nodes[b]
+        z_a, z_b = depth[a], depth[b]
+        smooth = np.abs(z_a - z_b) <= cfg.depth_jump * np.minimum(z_a, z_b)
+        n_a, n_b = normals[a], normals[b]
+        # concave where the normals converge along the step from a to b: (n_b - n_a) . (x_b - x_a) < 0
+        concave = np.sum((n_b - n_a) * (points[b] - points[a]), axis=-1) < 0
+        crease = concave & (np.sum(n_a * n_b, axis=-1) < cos_concave)
+        cut = both & ~(smooth & ~crease)
+        breaks[a] |= cut
+        breaks[b] |= cut
+        links.append((a, b, both & ~cut))
+    # components of the core (pixels away from every break), so that a thin bridge of leaked pixels
+    # cannot join two objects; the pixels along the breaks then join the nearest core segment
+    if cfg.bridge_px > 0:
+        breaks = ndimage.binary_dilation(breaks, iterations=cfg.bridge_px)
+    core = nodes & ~breaks
+    index = np.full(depth.shape, -1, np.int64)
+    index[core] = np.arange(int(core.sum()))
+    rows = [index[a][link & core[a] & core[b]] for a, b, link in links]
+    cols = [index[b][link & core[a] & core[b]] for a, b, link in links]
+    n_core = int(core.sum())
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    graph = coo_matrix((np.ones(len(r), np.int8), (r, c)), shape=(n_core, n_core))
+    n_seg, comp = connected_components(graph, directed=False)
+    labels = np.full(depth.shape, NOT_SEGMENTED, np.int64)
+    labels[core] = comp
+    rim = nodes & ~core
+    if rim.any() and n_seg:
+        nearest = ndimage.distance_transform_edt(~core, return_indices=True)[1]
+        nv, nu = nearest[0][rim], nearest[1][rim]
+        z = depth[rim]
+        close = np.abs(depth[nv, nu] - z) <= cfg.depth_jump * np.minimum(depth[nv, nu], z)
+        labels[rim] = np.where(close, labels[nv, nu], NOT_SEGMENTED)
+
+    ids = np.arange(n_seg)
+    lo = np.stack([ndimage.minimum(points[..., k], labels, ids) for k in range(3)], axis=-1).reshape(n_seg, 3)
+    hi = np.stack([ndimage.maximum(points[..., k], labels, ids) for k in range(3)], axis=-1).reshape(n_seg, 3)
+    structure = np.linalg.norm(hi - lo, axis=-1) > cfg.max_segment_mm
+    return Segments(labels, plane, structure)
+
+
+def select_segments(prob: np.ndarray, segments: Segments, threshold: float, cfg: MaskRefineConfig) -> np.ndarray:
+    """Object mask at work resolution from the segments and the network's (h, w) probability map.
+
+    Keeps whole every object segment whose mean probability reaches cfg.keep_threshold, and the object
+    segment that holds most of the thresholded mask; outside object segments the thresholded
+    mask survives within cfg.border_px of the kept ones. Returns the thresholded mask unchanged when
+    no object segment is touched by it (nothing to snap to).
+    """
+    raw = prob > threshold
+    labels, n = segments.labels, segments.count
+    if not raw.any() or n == 0:
+        return raw
+    seg = labels >= 0
+    size = np.bincount(labels[seg], minlength=n)
+    mean = np.bincount(labels[seg], weights=prob[seg], minlength=n) / np.maximum(size, 1)
+    raw_in = np.bincount(labels[seg & raw], minlength=n)
+    objects = ~segments.structure
+    keep = objects & (mean >= cfg.keep_threshold)
+    candidates = objects & (raw_in > 0) & (size >= cfg.min_segment_px)
+    if candidates.any():
+        keep[np.argmax(np.where(candidates, raw_in, -1))] = True
+    if not keep.any():
+        return raw
+    kept = seg & keep[np.maximum(labels, 0)]
+    outside_objects = ~seg | segments.structure[np.maximum(labels, 0)]
+    near = ndimage.binary_dilation(kept, iterations=cfg.border_px) if cfg.border_px > 0 else kept
+    return kept | (raw & outside_objects & near)
+
+
+def refine_mask(prob: np.ndarray, view: View, threshold: float, cfg: MaskRefineConfig | None = None) -> np.ndarray:
+    """Depth-refined object mask of a view.
+
+    Args:
+        prob: (h, w) object probability in 0..1 at any resolution covering the whole image (the
+            network's grid or the image's); view: the RGB-D view (depth in mm, K).
+        threshold: the probability above which the network's own mask is on.
+    Returns:
+        (H, W) bool mask at the view's size.
+    """
+    cfg = cfg or MaskRefineConfig()
+    H, W = view.depth.shape
+    w = min(cfg.work_width, W)
+    h = max(1, round(H * w / W))
+    scale = np.diag([w / W, h / H, 1.0])
+    K = scale @ view.K
+    K[0, 2], K[1, 2] = (view.K[0, 2] + 0.5) * w / W - 0.5, (view.K[1, 2] + 0.5) * h / H - 0.5  # pixel centres
+    depth = cv2.resize(view.depth.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
+    prob_work = cv2.resize(prob.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
+    mask = select_segments(prob_work, rgbd_segments(depth, K, cfg), threshold, cfg)
+    if (h, w) == (H, W):
+        return mask
+    return cv2.resize(mask.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR) >= 0.5
