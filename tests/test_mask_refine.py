@@ -1,4 +1,5 @@
 """Depth-aware mask refinement on a rendered scene where objects touch each other and the table."""
+import cv2
 import numpy as np
 import pytest
 
@@ -10,7 +11,7 @@ from oryon.data.rendering import Renderer
 from oryon.data.scenes import SceneSpec, SynthConfig, build_room, render_scene, sample_lighting
 from oryon.data.view import View
 from oryon.errors import OryonInputError
-from oryon.geometry import axis_angle_to_R, invert_T, look_at, make_K, make_T
+from oryon.geometry import invert_T, look_at, make_K, make_T
 from oryon.mask_refine import MaskRefineConfig, refine_mask, rgbd_segments
 from oryon.metrics import mask_iou
 
@@ -58,3 +59,90 @@ def _partial_blob(mask: np.ndarray, keep_fraction: float) -> np.ndarray:
 
 
 pytestmark = requires_catalogs
+
+
+def _view(scene) -> View:
+    return View(scene.rgb, scene.depth, scene.K)
+
+
+def test_segments_split_touching_objects_from_each_other_and_the_table(scene):
+    seg = rgbd_segments(scene.depth, scene.K, MaskRefineConfig())
+    table = seg.plane
+    for k, visib in enumerate(scene.masks_visib):
+        assert (table & visib).sum() < 0.05 * visib.sum(), "the plane takes no more than an object's base"
+        labels, counts = np.unique(seg.labels[visib], return_counts=True)
+        main = labels[np.argmax(counts)]
+        assert main >= 0 and counts.max() >= 0.5 * visib.sum()
+        others = np.zeros_like(visib)
+        for j, m in enumerate(scene.masks_visib):
+            if j != k:
+                others |= m
+        # the object's main segment stays off its touching neighbours and the table
+        in_main = seg.labels == main
+        assert (in_main & others).sum() < 0.02 * in_main.sum()
+        assert (in_main & ~visib).sum() < 0.05 * in_main.sum()
+
+
+@pytest.mark.parametrize("target", [1, 2])  # the wine bottle between mug and box, the box beside it
+def test_refinement_recovers_the_whole_object_from_a_partial_blob(scene, target):
+    visib = scene.masks_visib[target]
+    prob = _partial_blob(visib, 0.4)
+    raw = prob > 0.5
+    refined = refine_mask(prob, _view(scene), 0.5)
+    assert mask_iou(raw, visib) < 0.5  # the network's mask alone: a partial
+    assert mask_iou(refined, visib) > 0.9
+    neighbours = [m for j, m in enumerate(scene.masks_visib) if j != target]
+    assert sum(int((refined & m).sum()) for m in neighbours) < 0.01 * visib.sum()
+
+
+def test_refinement_drops_a_blob_that_spills_onto_a_touching_neighbour(scene):
+    box, bottle = scene.masks_visib[2], scene.masks_visib[1]
+    prob = _partial_blob(box, 0.6)
+    spill = bottle & (np.cumsum(bottle[:, ::-1], axis=1)[:, ::-1] <= 6)  # the bottle's 6 columns nearest the box
+    prob[spill] = 0.8
+    raw = prob > 0.5
+    assert (raw & bottle).sum() > 50
+    refined = refine_mask(prob, _view(scene), 0.5)
+    assert (refined & bottle).sum() < 0.1 * (raw & bottle).sum()
+    assert mask_iou(refined, box) > 0.9
+
+
+def test_refinement_keeps_the_network_mask_without_depth_or_probability(scene):
+    view = _view(scene)
+    empty = np.zeros(scene.depth.shape, np.float32)
+    assert not refine_mask(empty, view, 0.5).any()
+    prob = _partial_blob(scene.masks_visib[2], 0.5)
+    no_depth = View(scene.rgb, np.zeros_like(scene.depth), scene.K)
+    assert np.array_equal(refine_mask(prob, no_depth, 0.5), prob > 0.5)
+    # a probability map at the network's coarser grid gives a mask at image size
+    coarse = prob[::4, ::4]
+    assert refine_mask(coarse, view, 0.5).shape == scene.depth.shape
+
+
+def test_mask_refine_setting():
+    cfg = apply_overrides(PipelineConfig(), ["mask_refine=depth", "mask_refinement.keep_threshold=0.4"])
+    assert cfg.mask_refine == "depth" and cfg.mask_refinement.keep_threshold == 0.4
+    assert PipelineConfig().mask_refine == "none"
+    for bad in (["mask_refine=crf"], ["mask_refinement.keep_threshold=2"]):
+        with pytest.raises(OryonInputError):
+            apply_overrides(PipelineConfig(), bad)
+    with pytest.raises(OryonInputError):
+        PipelineConfig(mask_refine="crf")
+
+
+def test_pipeline_applies_refinement_to_predicted_masks(scene):
+    """predict_masks (the prior of every method) and __call__ return the refined network mask."""
+    from oryon.pipeline import OryonPipeline
+
+    pipe = OryonPipeline.from_pretrained("lite", overrides=["mask_refine=depth"])
+    view = _view(scene)
+    net, _ = pipe._network(view, view, "wine bottle")
+    expected = refine_mask(net["prob_a"], view, pipe.cfg.mask_threshold, pipe.cfg.mask_refinement)
+    mask_a, mask_q = pipe.predict_masks(view, view, "wine bottle")
+    assert np.array_equal(mask_a, expected) and np.array_equal(mask_q, expected)
+    result = pipe(view, view, "wine bottle")
+    assert np.array_equal(result.mask_a, expected) and "mask_refine" in result.timings
+    plain = OryonPipeline(pipe.model)  # mask_refine=none: the thresholded network mask
+    H, W = scene.depth.shape
+    thresholded = cv2.resize(net["prob_a"], (W, H), interpolation=cv2.INTER_LINEAR) > plain.cfg.mask_threshold
+    assert np.array_equal(plain.predict_masks(view, view, "wine bottle")[0], thresholded)

@@ -9,6 +9,7 @@ import typing
 from dataclasses import dataclass, field
 
 from oryon.errors import OryonInputError
+from oryon.mask_refine import MASK_REFINE_MODES, MaskRefineConfig
 from oryon.matching import MatchingConfig
 from oryon.registration import RegistrationConfig
 
@@ -24,6 +25,8 @@ class PipelineConfig:
     mask_threshold: sigmoid probability above which a pixel is on the object.
     min_mask_pixels: fewer predicted object pixels (at feature resolution) means "object not found".
     min_inliers: a registration backed by fewer inlier matches is reported as a failure, not a pose.
+    mask_refine: "none" (the paper: the thresholded network mask) or "depth" (snap the predicted mask
+        to RGB-D segments, `oryon.mask_refine`; settings in `mask_refinement`). Predicted masks only.
     """
 
     model: str = "lite"
@@ -35,8 +38,14 @@ class PipelineConfig:
     mask_threshold: float = 0.5
     min_mask_pixels: int = 20
     min_inliers: int = 6
+    mask_refine: typing.Literal["none", "depth"] = "none"
+    mask_refinement: MaskRefineConfig = field(default_factory=MaskRefineConfig)
     matching: MatchingConfig = field(default_factory=MatchingConfig)
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+
+    def __post_init__(self):
+        if self.mask_refine not in MASK_REFINE_MODES:
+            raise OryonInputError(f"mask_refine must be one of {MASK_REFINE_MODES}, got {self.mask_refine!r}")
 
 
 def _convert(value: str, typ):

@@ -21,6 +21,7 @@ from oryon.config import PipelineConfig, apply_overrides
 from oryon.data.view import View
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject
+from oryon.mask_refine import refine_mask
 from oryon.matching import Matches, lift_matches, match_features
 from oryon.registration import RegistrationResult, register
 
@@ -158,6 +159,8 @@ class OryonPipeline:
         return self._image_mask(net["prob_a"], anchor), self._image_mask(net["prob_q"], query)
 
     def _image_mask(self, prob: np.ndarray, view: View) -> np.ndarray:
+        if self.cfg.mask_refine == "depth":
+            return refine_mask(prob, view, self.cfg.mask_threshold, self.cfg.mask_refinement)
         H, W = view.size
         return cv2.resize(prob, (W, H), interpolation=cv2.INTER_LINEAR) > self.cfg.mask_threshold
 
@@ -175,10 +178,15 @@ class OryonPipeline:
         net, timings["network"] = self._network(anchor, query, prompt)
         grid_a, grid_q = net["prob_a"].shape, net["prob_q"].shape
         if masks is None:
-            cell_a, cell_q = net["prob_a"] > self.cfg.mask_threshold, net["prob_q"] > self.cfg.mask_threshold
+            t0 = time.perf_counter()
             mask_a, mask_q = self._image_mask(net["prob_a"], anchor), self._image_mask(net["prob_q"], query)
+            if self.cfg.mask_refine != "none":
+                timings["mask_refine"] = time.perf_counter() - t0
         else:
             mask_a, mask_q = (np.asarray(m, bool) for m in masks)
+        if masks is None and self.cfg.mask_refine == "none":
+            cell_a, cell_q = net["prob_a"] > self.cfg.mask_threshold, net["prob_q"] > self.cfg.mask_threshold
+        else:  # a mask given or refined at image size restricts matching on the feature grid
             cell_a, cell_q = resize_mask(mask_a, grid_a), resize_mask(mask_q, grid_q)
         for name, cells in (("anchor", cell_a), ("query", cell_q)):
             if cells.sum() < self.cfg.min_mask_pixels:
