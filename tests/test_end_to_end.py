@@ -45,6 +45,8 @@ def test_evaluate_gt_corr_is_an_upper_bound_and_resumes(dataset, tmp_path):
     assert {"pair_id", "obj_id", "T_pred", "T_gt", "AR", "VSD", "MSSD", "MSPD", "ADD", "timings"} <= set(record)
     assert np.allclose(np.array(record["T_pred"]), np.array(record["T_gt"]), atol=5)
     assert (tmp_path / "table.md").read_text().count("GT corr.") == 1
+    assert record["mask_outcome"] == {"anchor": "hit", "query": "hit"}  # oracle masks
+    assert summary["mask_outcomes"]["views"]["hit"] == 2 * n and "| hit | " in (tmp_path / "table.md").read_text()
     assert (tmp_path / "ar_vs_iou.png").is_file()
     stamps = [f.stat().st_mtime_ns for f in files]
     evaluate(dataset, tmp_path, cfg, split="train", progress=False)

@@ -155,10 +155,17 @@ class OryonPipeline:
 
     def predict_masks(self, anchor: View, query: View, prompt: str) -> tuple[np.ndarray, np.ndarray]:
         """Predicted (H, W) bool object masks in both images (the `predicted` prior for any method)."""
-        net, _ = self._network(anchor, query, prompt)
-        return self._image_mask(net["prob_a"], anchor), self._image_mask(net["prob_q"], query)
+        prob_a, prob_q = self.predict_probabilities(anchor, query, prompt)
+        return self.image_mask(prob_a, anchor), self.image_mask(prob_q, query)
 
-    def _image_mask(self, prob: np.ndarray, view: View) -> np.ndarray:
+    def predict_probabilities(self, anchor: View, query: View, prompt: str) -> tuple[np.ndarray, np.ndarray]:
+        """The network's object probabilities in 0..1, (h, w) float32 on its output grid, in both images."""
+        net, _ = self._network(anchor, query, prompt)
+        return net["prob_a"], net["prob_q"]
+
+    def image_mask(self, prob: np.ndarray, view: View) -> np.ndarray:
+        """(H, W) bool object mask of a view from the network's (h, w) probabilities: thresholded at
+        cfg.mask_threshold, then refined when cfg.mask_refine says so."""
         if self.cfg.mask_refine == "depth":
             return refine_mask(prob, view, self.cfg.mask_threshold, self.cfg.mask_refinement)
         H, W = view.size
@@ -179,7 +186,7 @@ class OryonPipeline:
         grid_a, grid_q = net["prob_a"].shape, net["prob_q"].shape
         if masks is None:
             t0 = time.perf_counter()
-            mask_a, mask_q = self._image_mask(net["prob_a"], anchor), self._image_mask(net["prob_q"], query)
+            mask_a, mask_q = self.image_mask(net["prob_a"], anchor), self.image_mask(net["prob_q"], query)
             if self.cfg.mask_refine != "none":
                 timings["mask_refine"] = time.perf_counter() - t0
         else:

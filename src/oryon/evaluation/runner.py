@@ -63,6 +63,12 @@ class EvalConfig:
         return {"method": method, "mask": mask, "solver": {"spectral": "Spectral", "ransac": "RANSAC"}[self.solver]}
 
 
+def other_visible_masks(ds: BopDataset, scene_id: int, im_id: int, gt_idx: int) -> list[np.ndarray]:
+    """GT visible masks of an image's annotated objects other than annotation `gt_idx` (the target),
+    for the mask diagnosis (`oryon.metrics.mask_outcome`)."""
+    return [ds.mask_visib(scene_id, im_id, i) for i in range(len(ds.gt(scene_id, im_id))) if i != gt_idx]
+
+
 class _Worker:
     """Per-process state: dataset, models and matchers are built once and reused for every pair."""
 
@@ -95,10 +101,6 @@ class _Worker:
             self.objects[obj_id] = EvalObject.from_model_info(np.asarray(mesh.vertices), self.ds.models_info[obj_id],
                                                               mesh=mesh)
         return self.objects[obj_id]
-
-    def other_masks(self, scene_id: int, im_id: int, gt_idx: int) -> list[np.ndarray]:
-        """GT visible masks of the image's annotated objects other than the target (for the mask diagnosis)."""
-        return [self.ds.mask_visib(scene_id, im_id, i) for i in range(len(self.ds.gt(scene_id, im_id))) if i != gt_idx]
 
     def __call__(self, pair) -> dict:
         from oryon.data.pairs import gt_correspondences
@@ -138,8 +140,8 @@ class _Worker:
         timings["metrics"] = time.perf_counter() - t0
         ious = pair_ious(result.mask_a, gt_a, result.mask_q, gt_q)
         outcomes = pair_mask_outcomes(
-            mask_outcome(result.mask_a, gt_a, self.other_masks(pair.scene_a, pair.im_a, pair.gt_idx_a)),
-            mask_outcome(result.mask_q, gt_q, self.other_masks(pair.scene_q, pair.im_q, pair.gt_idx_q)))
+            mask_outcome(result.mask_a, gt_a, other_visible_masks(ds, pair.scene_a, pair.im_a, pair.gt_idx_a)),
+            mask_outcome(result.mask_q, gt_q, other_visible_masks(ds, pair.scene_q, pair.im_q, pair.gt_idx_q)))
         return {
             "pair_id": pair.pair_id, "obj_id": int(pair.obj_id), "prompt": prompt,
             "T_pred": None if result.T_aq is None else result.T_aq.tolist(),

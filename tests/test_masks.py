@@ -1,4 +1,5 @@
-"""Depth-aware mask refinement on a rendered scene where objects touch each other and the table."""
+"""Mask diagnosis (hit / partial / miss / empty) and depth-aware mask refinement, on a rendered scene
+where objects touch each other and the table."""
 import cv2
 import numpy as np
 import pytest
@@ -13,7 +14,8 @@ from oryon.data.view import View
 from oryon.errors import OryonInputError
 from oryon.geometry import invert_T, look_at, make_K, make_T
 from oryon.mask_refine import MaskRefineConfig, refine_mask, rgbd_segments
-from oryon.metrics import mask_iou
+from oryon.metrics import (mask_iou, mask_outcome, mask_outcome_table, pair_mask_outcomes,
+                           summarize_mask_outcomes)
 
 CFG = SynthConfig(width=320, height=240, shadows=False)
 
@@ -136,13 +138,50 @@ def test_pipeline_applies_refinement_to_predicted_masks(scene):
 
     pipe = OryonPipeline.from_pretrained("lite", overrides=["mask_refine=depth"])
     view = _view(scene)
-    net, _ = pipe._network(view, view, "wine bottle")
-    expected = refine_mask(net["prob_a"], view, pipe.cfg.mask_threshold, pipe.cfg.mask_refinement)
+    prob, _ = pipe.predict_probabilities(view, view, "wine bottle")
+    expected = refine_mask(prob, view, pipe.cfg.mask_threshold, pipe.cfg.mask_refinement)
     mask_a, mask_q = pipe.predict_masks(view, view, "wine bottle")
     assert np.array_equal(mask_a, expected) and np.array_equal(mask_q, expected)
     result = pipe(view, view, "wine bottle")
     assert np.array_equal(result.mask_a, expected) and "mask_refine" in result.timings
     plain = OryonPipeline(pipe.model)  # mask_refine=none: the thresholded network mask
     H, W = scene.depth.shape
-    thresholded = cv2.resize(net["prob_a"], (W, H), interpolation=cv2.INTER_LINEAR) > plain.cfg.mask_threshold
+    thresholded = cv2.resize(prob, (W, H), interpolation=cv2.INTER_LINEAR) > plain.cfg.mask_threshold
     assert np.array_equal(plain.predict_masks(view, view, "wine bottle")[0], thresholded)
+
+
+def test_mask_outcomes_on_the_rendered_scene(scene):
+    mug, bottle, box = scene.masks_visib
+    others = [mug, bottle]
+    table = np.zeros_like(box)
+    table[-30:, :] = True  # the bottom rows: table only
+    assert not (table & (mug | bottle | box)).any()
+    hit = mask_outcome(box, box, others)
+    assert hit["outcome"] == "hit" and hit["on"] == "target" and hit["fractions"]["target"] == 1.0
+    partial = mask_outcome(_partial_blob(box, 0.3) > 0.5, box, others)
+    assert partial["outcome"] == "partial" and partial["on"] == "target"
+    on_bottle = mask_outcome(bottle | (_partial_blob(box, 0.1) > 0.5), box, others)
+    assert on_bottle["outcome"] == "miss" and on_bottle["on"] == "other object"
+    assert 0 < on_bottle["fractions"]["target"] < 0.5 < on_bottle["fractions"]["other object"]
+    on_table = mask_outcome(table, box, others)
+    assert on_table["outcome"] == "miss" and on_table["on"] == "background"
+    assert mask_outcome(box, box, [])["outcome"] == "hit"
+    empty = mask_outcome(np.zeros_like(box), box, others)
+    assert empty["outcome"] == "empty" and empty["on"] is None
+    with pytest.raises(OryonInputError):
+        mask_outcome(box, box, [mug[:10]])
+
+    pairs = [pair_mask_outcomes(hit, hit) | {"AR": 0.8}, pair_mask_outcomes(hit, on_bottle) | {"AR": 0.2},
+             pair_mask_outcomes(on_table, partial) | {"AR": 0.3, "failed": True},
+             pair_mask_outcomes(empty, hit) | {"AR": 0.0}, {"AR": 0.5}]  # the last: an older run, skipped
+    assert pairs[1]["mask_outcome"] == {"anchor": "hit", "query": "miss"}
+    assert pairs[1]["mask_on"] == {"anchor": "target", "query": "other object"}
+    assert [p.get("mask_outcome_pair") for p in pairs] == ["hit", "miss", "miss", "empty", None]
+    summary = summarize_mask_outcomes(pairs)
+    assert summary["views"] == {"hit": 4, "partial": 1, "miss": 2, "empty": 1,
+                                "miss on other object": 1, "miss on background": 1}
+    assert summary["pairs"]["hit"] == {"count": 1, "AR": pytest.approx(80.0)}
+    assert summary["pairs"]["miss"] == {"count": 2, "AR": pytest.approx(10.0)}  # the failed pair scores 0
+    assert summary["pairs"]["partial"] == {"count": 0, "AR": None}
+    table_md = mask_outcome_table(summary)
+    assert "| miss | 2 | 2 | 10.0 |" in table_md and "| partial | 1 | 0 | - |" in table_md
