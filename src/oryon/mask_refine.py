@@ -107,7 +107,6 @@ def normal_map(points: np.ndarray, valid: np.ndarray, step: int) -> np.ndarray:
     pad = np.pad(points, ((step, step), (step, step), (0, 0)), mode="edge")
     vpad = np.pad(valid, step, mode="constant")
     H, W = valid.shape
-    s = slice(step, step + H), slice(step, step + W)
 
     def shifted(a, dv, du):
         return a[step + dv: step + dv + H, step + du: step + du + W]
@@ -116,7 +115,7 @@ def normal_map(points: np.ndarray, valid: np.ndarray, step: int) -> np.ndarray:
     dy = shifted(pad, step, 0) - shifted(pad, -step, 0)
     ok = valid & shifted(vpad, 0, step) & shifted(vpad, 0, -step) & shifted(vpad, step, 0) & shifted(vpad, -step, 0)
     n = np.cross(dx, dy)
-    n *= np.where(np.sum(n * pad[s], axis=-1, keepdims=True) > 0, -1.0, 1.0)  # face the camera (at the origin)
+    n *= np.where(np.sum(n * points, axis=-1, keepdims=True) > 0, -1.0, 1.0)  # face the camera (at the origin)
     norm = np.linalg.norm(n, axis=-1, keepdims=True)
     return np.where(ok[..., None] & (norm > 0), n / np.maximum(norm, 1e-12), 0.0)
 
