@@ -6,8 +6,8 @@ knows where objects end: a view is split into segments (the supporting plane fou
 back-projected depth is removed; the rest is cut into 3D connected components of a pixel-grid graph
 whose edges break at depth jumps and at concave creases, where an object touches another or the
 table), each segment is scored by the network's mean probability, and the object's segments are
-kept whole: those whose mean probability reaches `keep_threshold`, and always the one that holds
-most of the network's own mask.
+kept whole: those whose mean probability reaches `keep_threshold`, and the one that holds most of the
+network's own mask unless its mean probability is too low (`holder_threshold`) and others were kept.
 """
 from __future__ import annotations
 
@@ -42,12 +42,15 @@ class MaskRefineConfig:
     bridge_px: segments are grown from the pixels further than this from every break (px at work
         resolution), so that bridges up to about twice as wide do not join two objects.
     keep_threshold: segments whose mean probability reaches this are kept.
-    min_segment_px: a segment smaller than this (at work resolution) is kept only by its mean
-        probability, never as the one holding most of the network's mask.
+    holder_threshold: the segment holding most of the network's mask is kept when its mean probability
+        reaches this (or when no segment reaches keep_threshold), so that a partial blob grows to its
+        whole object, but a blob spilling onto a large neighbour does not take it.
+    min_segment_px: segments smaller than this (px at work resolution) are too small to judge: they are
+        treated like the plane (the network's mask decides there, near kept segments).
     max_segment_mm: a segment whose 3D bounding box diagonal exceeds this is scene structure (floor,
         wall), not an object: only the network's own mask is kept there.
-    border_px: pixels outside every object segment (plane, missing depth, structure) keep the network's
-        mask within this distance (px at work resolution) of the kept segments, e.g. an object's base.
+    border_px: pixels outside every object segment (plane, missing depth, structure, tiny segments) keep
+        the network's mask within this distance (px at work resolution) of the kept segments, e.g. an object's base.
     seed: RANSAC sampling seed (the refinement is deterministic).
     """
 
@@ -61,18 +64,20 @@ class MaskRefineConfig:
     normal_step_px: int = 2
     bridge_px: int = 1
     keep_threshold: float = 0.5
-    min_segment_px: int = 20
+    holder_threshold: float = 0.35
+    min_segment_px: int = 60
     max_segment_mm: float = 600.0
     border_px: int = 2
     seed: int = 0
 
     def __post_init__(self):
         if self.work_width < 16:
-            raise OryonInputError(f"refine.work_width must be >= 16 px, got {self.work_width}")
-        if not 0.0 <= self.keep_threshold <= 1.0:
-            raise OryonInputError(f"refine.keep_threshold must be in 0..1, got {self.keep_threshold}")
+            raise OryonInputError(f"mask_refinement.work_width must be >= 16 px, got {self.work_width}")
+        for name in ("keep_threshold", "holder_threshold"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise OryonInputError(f"mask_refinement.{name} must be in 0..1, got {getattr(self, name)}")
         if self.plane_iterations < 1 or self.normal_step_px < 1:
-            raise OryonInputError("refine.plane_iterations and refine.normal_step_px must be >= 1")
+            raise OryonInputError("mask_refinement.plane_iterations and .normal_step_px must be >= 1")
 
 
 @dataclass
@@ -219,10 +224,12 @@ def rgbd_segments(depth: np.ndarray, K: np.ndarray, cfg: MaskRefineConfig) -> Se
 def select_segments(prob: np.ndarray, segments: Segments, threshold: float, cfg: MaskRefineConfig) -> np.ndarray:
     """Object mask at work resolution from the segments and the network's (h, w) probability map.
 
-    Keeps whole every object segment whose mean probability reaches cfg.keep_threshold, and the object
-    segment that holds most of the thresholded mask; outside object segments the thresholded
-    mask survives within cfg.border_px of the kept ones. Returns the thresholded mask unchanged when
-    no object segment is touched by it (nothing to snap to).
+    Object segments are those neither too large in 3D (structure) nor too small to judge (fewer than
+    cfg.min_segment_px pixels). Kept whole: every object segment whose mean probability reaches
+    cfg.keep_threshold, and the one holding most of the thresholded mask when its mean reaches
+    cfg.holder_threshold or when no segment is kept otherwise. Outside object segments the
+    thresholded mask survives within cfg.border_px of the kept ones. Returns the thresholded mask
+    unchanged when no object segment holds any of it (nothing to snap to).
     """
     raw = prob > threshold
     labels, n = segments.labels, segments.count
@@ -231,16 +238,16 @@ def select_segments(prob: np.ndarray, segments: Segments, threshold: float, cfg:
     seg = labels >= 0
     size = np.bincount(labels[seg], minlength=n)
     mean = np.bincount(labels[seg], weights=prob[seg], minlength=n) / np.maximum(size, 1)
-    raw_in = np.bincount(labels[seg & raw], minlength=n)
-    objects = ~segments.structure
-    keep = objects & (mean >= cfg.keep_threshold)
-    candidates = objects & (raw_in > 0) & (size >= cfg.min_segment_px)
-    if candidates.any():
-        keep[np.argmax(np.where(candidates, raw_in, -1))] = True
-    if not keep.any():
+    objects = ~segments.structure & (size >= cfg.min_segment_px)
+    raw_in = np.where(objects, np.bincount(labels[seg & raw], minlength=n), 0)  # mask pixels per segment
+    if raw_in.max() == 0:
         return raw
+    keep = objects & (mean >= cfg.keep_threshold)
+    holder = int(np.argmax(raw_in))
+    if mean[holder] >= cfg.holder_threshold or not keep.any():
+        keep[holder] = True
     kept = seg & keep[np.maximum(labels, 0)]
-    outside_objects = ~seg | segments.structure[np.maximum(labels, 0)]
+    outside_objects = ~seg | ~objects[np.maximum(labels, 0)]
     near = ndimage.binary_dilation(kept, iterations=cfg.border_px) if cfg.border_px > 0 else kept
     return kept | (raw & outside_objects & near)
 
