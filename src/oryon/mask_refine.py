@@ -60,14 +60,14 @@ class MaskRefineConfig:
     plane_iterations: int = 200
     min_plane_fraction: float = 0.1
     depth_jump: float = 0.03
-    concave_deg: float = 30.0
+    concave_deg: float = 45.0
     normal_step_px: int = 2
     bridge_px: int = 1
     keep_threshold: float = 0.5
     holder_threshold: float = 0.35
     min_segment_px: int = 60
     max_segment_mm: float = 600.0
-    border_px: int = 2
+    border_px: int = 4
     seed: int = 0
 
     def __post_init__(self):
