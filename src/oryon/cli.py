@@ -23,7 +23,7 @@ def cmd_synth(a) -> int:
 
     from oryon.config import apply_overrides
 
-    cfg = apply_overrides(SynthConfig(), a.overrides)
+    cfg = apply_overrides(SynthConfig(depth_noise=a.depth_noise), a.overrides)
     summary = synthesize(a.out, a.split, a.pairs, a.seed, config=cfg, progress=True, models_from=a.models)
     print(json.dumps(summary))
     return 0
@@ -70,8 +70,9 @@ def cmd_evaluate(a) -> int:
 
     from oryon.config import apply_overrides
 
-    cfg = apply_overrides(EvalConfig(method=a.method, prior=a.prior, solver=a.solver, prompt=a.prompt,
-                                     model=a.model, limit=a.limit, workers=a.workers), a.overrides)
+    cfg = EvalConfig(method=a.method, prior=a.prior, prompt=a.prompt, limit=a.limit, workers=a.workers)
+    cfg.pipeline.model, cfg.pipeline.registration.solver = a.model, a.solver
+    cfg = apply_overrides(cfg, a.overrides)
     summary = evaluate(a.data, a.out, cfg, split=a.split)
     print((Path(a.out) / "table.md").read_text())
     print(json.dumps({k: summary[k] for k in ("n_pairs", "n_failed", "seconds_per_pair")}))
@@ -139,13 +140,19 @@ def cmd_demo(a) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from oryon.evaluation.runner import METHODS, PRIORS, PROMPTS
+    from oryon.registration import SOLVERS
+
     ap = argparse.ArgumentParser(prog="oryon", description="Open-vocabulary object 6D pose estimation")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("synth", help="render a two-scene RGB-D benchmark in BOP format")
     p.add_argument("out")
-    p.add_argument("--split", choices=["train", "test"], default="test")
+    p.add_argument("--split", choices=["train", "val", "test"], default="test",
+                   help="val: training objects in new scenes, for choosing thresholds and epochs")
     p.add_argument("--pairs", type=int, default=200)
+    p.add_argument("--depth-noise", action="store_true",
+                   help="sensor-like depth: noise growing with z^2 (4 mm at 1 m) and holes")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--models", default=None,
                    help="a models folder to render (e.g. made with `oryon add-object`) instead of the catalogs")
@@ -192,11 +199,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("data")
     p.add_argument("--out", required=True)
     p.add_argument("--split", default="test")
-    p.add_argument("--method", default="oryon", choices=["oryon", "sift", "xfeat", "gt-corr"])
-    p.add_argument("--prior", default="predicted", choices=["predicted", "oracle"])
-    p.add_argument("--solver", default="spectral", choices=["spectral", "ransac"])
-    p.add_argument("--prompt", default="full", choices=["full", "name", "misleading", "object"],
-                   help="prompt variant (the paper's prompt ablation)")
+    p.add_argument("--method", default="oryon", choices=METHODS,
+                   help="fpfh: the training-free 3D baseline (FPFH + RANSAC + ICP on the masked clouds)")
+    p.add_argument("--prior", default="predicted", choices=PRIORS)
+    p.add_argument("--solver", default="spectral", choices=SOLVERS)
+    p.add_argument("--prompt", default="full", choices=PROMPTS, help="prompt variant (the paper's prompt ablation)")
     p.add_argument("--model", default="lite", help="preset name or checkpoint path")
     p.add_argument("--limit", type=int, default=None)
     p.add_argument("--workers", type=int, default=2)

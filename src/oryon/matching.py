@@ -6,13 +6,15 @@ most C = 500 matches are kept; matched pixels are back-projected with depth and 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-import faiss
 import numpy as np
 
+from oryon.descriptors import GeometricConfig
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject_pixels
+
+DESCRIPTORS = ("visual", "geometric", "fused")
 
 
 @dataclass
@@ -20,17 +22,28 @@ class Matches:
     """Pixel correspondences between two views, in the original image resolution.
 
     uv_a: (M, 2) float anchor pixels (u, v); uv_q: (M, 2) float query pixels; scores: (M,) higher = better.
+    P_a, P_q: optional (M, 3) camera points in mm, for matches made between 3D points (shape descriptors):
+        they are used as they are instead of being read back from depth at the pixels.
     """
 
     uv_a: np.ndarray
     uv_q: np.ndarray
     scores: np.ndarray
+    P_a: np.ndarray | None = None
+    P_q: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.uv_a = np.asarray(self.uv_a, dtype=np.float64).reshape(-1, 2)
         self.uv_q = np.asarray(self.uv_q, dtype=np.float64).reshape(-1, 2)
         self.scores = np.asarray(self.scores, dtype=np.float64).reshape(-1)
-        if not len(self.uv_a) == len(self.uv_q) == len(self.scores):
+        if (self.P_a is None) != (self.P_q is None):
+            raise OryonInputError("matches need 3D points in both views or in neither")
+        if self.P_a is not None:
+            self.P_a = np.asarray(self.P_a, dtype=np.float64).reshape(-1, 3)
+            self.P_q = np.asarray(self.P_q, dtype=np.float64).reshape(-1, 3)
+        lengths = {len(self.uv_a), len(self.uv_q), len(self.scores)} | (
+            set() if self.P_a is None else {len(self.P_a), len(self.P_q)})
+        if len(lengths) != 1:
             raise OryonInputError(
                 f"matches need equal lengths, got uv_a {len(self.uv_a)}, uv_q {len(self.uv_q)}, "
                 f"scores {len(self.scores)}"
@@ -45,7 +58,9 @@ class Matches:
 
     def subset(self, index: np.ndarray) -> "Matches":
         """Matches at a bool mask or integer index array."""
-        return Matches(self.uv_a[index], self.uv_q[index], self.scores[index])
+        if self.P_a is None:
+            return Matches(self.uv_a[index], self.uv_q[index], self.scores[index])
+        return Matches(self.uv_a[index], self.uv_q[index], self.scores[index], self.P_a[index], self.P_q[index])
 
     def top(self, k: int) -> "Matches":
         """The k best-scoring matches, best first (stable for ties)."""
@@ -55,11 +70,22 @@ class Matches:
 
 @dataclass
 class MatchingConfig:
-    """Paper defaults: mu_t = 0.25 on dist = 0.5 (1 - cos), C = 500, one-way NN from A to Q."""
+    """Paper defaults for visual matching: mu_t = 0.25 on dist = 0.5 (1 - cos), C = 500, one-way NN A -> Q.
+
+    descriptor: "visual" (the paper: network features on the feature grid), "geometric" (FPFH of the masked
+        object cloud) or "fused" (both, at the cloud's points); see `oryon.descriptors`.
+    geometric: settings of the point descriptors and of their matching.
+    """
 
     max_dist: float = 0.25
     max_matches: int = 500
     mutual: bool = False
+    descriptor: str = "visual"
+    geometric: GeometricConfig = field(default_factory=GeometricConfig)
+
+    def __post_init__(self) -> None:
+        if self.descriptor not in DESCRIPTORS:
+            raise OryonInputError(f"unknown matching descriptor {self.descriptor!r}, choose one of {DESCRIPTORS}")
 
 
 def _as_numpy(x) -> np.ndarray:
@@ -92,10 +118,25 @@ def _cells_to_pixels(cells: np.ndarray, grid_hw: tuple[int, int], image_hw: tupl
 
 def _nearest(queries: np.ndarray, base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact inner-product nearest neighbour of each query row in base: (cos (N,), index (N,))."""
+    import faiss  # loaded only where features are matched
+
     index = faiss.IndexFlatIP(base.shape[1])
-    index.add(base)
-    cos, idx = index.search(queries, 1)
+    index.add(np.ascontiguousarray(base, dtype=np.float32))
+    cos, idx = index.search(np.ascontiguousarray(queries, dtype=np.float32), 1)
     return cos[:, 0], idx[:, 0]
+
+
+def nearest_neighbour_matches(fa: np.ndarray, fq: np.ndarray, max_dist: float,
+                              mutual: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nearest neighbours of unit rows fa (N, D) among fq (K, D), kept where dist = 0.5 (1 - cos) <= max_dist
+    (and, if mutual, where A is also Q's nearest neighbour). Returns anchor rows, query rows, scores 1 - dist."""
+    cos, nn_q = _nearest(fa, fq)
+    keep = 0.5 * (1.0 - cos) <= max_dist
+    if mutual:
+        _, nn_a = _nearest(fq, fa)
+        keep &= nn_a[nn_q] == np.arange(len(fa))
+    ia = np.nonzero(keep)[0]
+    return ia, nn_q[ia], 1.0 - 0.5 * (1.0 - cos[ia].astype(np.float64))
 
 
 def match_features(
@@ -124,17 +165,24 @@ def match_features(
     if len(fa) == 0 or len(fq) == 0:
         return Matches.empty()
 
-    cos, nn_q = _nearest(fa, fq)
-    keep = 0.5 * (1.0 - cos) <= cfg.max_dist
-    if cfg.mutual:
-        _, nn_a = _nearest(fq, fa)
-        keep &= nn_a[nn_q] == np.arange(len(fa))
-    ia = np.nonzero(keep)[0]
+    ia, iq, scores = nearest_neighbour_matches(fa, fq, cfg.max_dist, cfg.mutual)
     matches = Matches(
         _cells_to_pixels(cells_a[ia], np.shape(mask_a), tuple(image_size_a)),
-        _cells_to_pixels(cells_q[nn_q[ia]], np.shape(mask_q), tuple(image_size_q)),
-        1.0 - 0.5 * (1.0 - cos[ia].astype(np.float64)),
+        _cells_to_pixels(cells_q[iq], np.shape(mask_q), tuple(image_size_q)),
+        scores,
     )
+    return matches.top(cfg.max_matches)
+
+
+def match_points(desc_a: np.ndarray, desc_q: np.ndarray, cloud_a, cloud_q, cfg: MatchingConfig | None = None) -> Matches:
+    """Matches between two object clouds (`oryon.descriptors.ObjectCloud`) by their (N, D) / (K, D) unit
+    point descriptors: nearest neighbours A -> Q under cfg.geometric's distance and mutual settings, best
+    first, at most cfg.max_matches. The matches carry the clouds' 3D points and their pixels."""
+    cfg = cfg or MatchingConfig()
+    if len(desc_a) == 0 or len(desc_q) == 0:
+        return Matches.empty()
+    ia, iq, scores = nearest_neighbour_matches(desc_a, desc_q, cfg.geometric.max_dist, cfg.geometric.mutual)
+    matches = Matches(cloud_a.uv[ia], cloud_q.uv[iq], scores, cloud_a.points[ia], cloud_q.points[iq])
     return matches.top(cfg.max_matches)
 
 
@@ -159,12 +207,16 @@ def lift_matches(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Back-project matched pixels (rounded to the nearest pixel) with their depth.
 
+    Matches that carry their own 3D points (`Matches.P_a`) are kept as they are.
+
     Returns:
         P_a, P_q: (K, 3) camera points in mm of the K = keep.sum() matches with valid depth in both views;
         keep: (M,) bool over the input matches.
     """
     _check_depth_K(depth_a, K_a, "anchor")
     _check_depth_K(depth_q, K_q, "query")
+    if matches.P_a is not None:
+        return matches.P_a, matches.P_q, np.ones(len(matches), dtype=bool)
     px_a, ok_a = _valid_pixels(matches.uv_a, depth_a)
     px_q, ok_q = _valid_pixels(matches.uv_q, depth_q)
     keep = ok_a & ok_q

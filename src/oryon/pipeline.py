@@ -21,8 +21,10 @@ from oryon.config import PipelineConfig, apply_overrides
 from oryon.data.view import View
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject
-from oryon.matching import Matches, lift_matches, match_features
-from oryon.registration import RegistrationResult, register
+from oryon.matching import Matches, lift_matches, match_features, match_points
+from oryon.registration import DepthEvidence, RegistrationResult, register
+
+EVIDENCE_POINTS = 2000  # object points per view used to verify a pose: plenty for shares, cheap to project
 
 
 @dataclass
@@ -76,6 +78,12 @@ def resize_mask(mask: np.ndarray, size_hw: tuple[int, int]) -> np.ndarray:
     return m >= 0.5
 
 
+def _subsample(points: np.ndarray, count: int, seed: int) -> np.ndarray:
+    if len(points) <= count:
+        return points
+    return points[np.random.default_rng(seed).choice(len(points), count, replace=False)]
+
+
 def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
                cfg: PipelineConfig, timings: dict | None = None) -> PoseResult:
     """Lift pixel matches to 3D with depth and register them: the path every method shares."""
@@ -83,11 +91,15 @@ def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, 
     t0 = time.perf_counter()
     P_a, P_q, keep = lift_matches(matches, anchor.depth, anchor.K, query.depth, query.K)
     lifted = matches.subset(keep)
-    clouds = {}
-    if cfg.registration.icp:
+    clouds, rc = {}, cfg.registration
+    if rc.icp or rc.verify:
         clouds = {"cloud_a": backproject(anchor.depth, anchor.K, mask_a)[0],
                   "cloud_q": backproject(query.depth, query.K, mask_q)[0]}
-    reg: RegistrationResult = register(P_a, P_q, cfg.registration, **clouds)
+    if rc.verify:
+        clouds["evidence"] = (
+            DepthEvidence(_subsample(clouds["cloud_a"], EVIDENCE_POINTS, rc.seed), anchor.depth, anchor.K, mask_a),
+            DepthEvidence(_subsample(clouds["cloud_q"], EVIDENCE_POINTS, rc.seed), query.depth, query.K, mask_q))
+    reg: RegistrationResult = register(P_a, P_q, rc, **clouds)
     timings["registration"] = time.perf_counter() - t0
     T, reason = reg.T, reg.reason
     if T is not None and reg.inliers.sum() < cfg.min_inliers:
@@ -166,19 +178,23 @@ class OryonPipeline:
         """Estimate T_aq of the object named by `prompt`.
 
         masks: optional (H, W) bool masks for anchor and query used instead of the predicted ones
-            (e.g. oracle masks in an evaluation).
+            (e.g. oracle masks in an evaluation). With given masks and geometric descriptors the network
+            is not needed and does not run.
         """
         anchor, query = anchor.validate("anchor"), query.validate("query")
         if not prompt or not prompt.strip():
             raise OryonInputError("the prompt is empty")
         timings: dict = {}
-        net, timings["network"] = self._network(anchor, query, prompt)
-        grid_a, grid_q = net["prob_a"].shape, net["prob_q"].shape
+        descriptor = self.cfg.matching.descriptor
+        net = None
+        if masks is None or descriptor != "geometric":
+            net, timings["network"] = self._network(anchor, query, prompt)
         if masks is None:
             cell_a, cell_q = net["prob_a"] > self.cfg.mask_threshold, net["prob_q"] > self.cfg.mask_threshold
             mask_a, mask_q = self._image_mask(net["prob_a"], anchor), self._image_mask(net["prob_q"], query)
         else:
             mask_a, mask_q = (np.asarray(m, bool) for m in masks)
+            grid_a, grid_q = (net["prob_a"].shape, net["prob_q"].shape) if net else (mask_a.shape, mask_q.shape)
             cell_a, cell_q = resize_mask(mask_a, grid_a), resize_mask(mask_q, grid_q)
         for name, cells in (("anchor", cell_a), ("query", cell_q)):
             if cells.sum() < self.cfg.min_mask_pixels:
@@ -186,10 +202,25 @@ class OryonPipeline:
                                   f"object not found in the {name} image ({int(cells.sum())} mask cells "
                                   f"< {self.cfg.min_mask_pixels}): check the prompt", timings)
         t0 = time.perf_counter()
-        matches = match_features(net["feats_a"], net["feats_q"], cell_a, cell_q, anchor.size, query.size,
-                                 self.cfg.matching)
+        if descriptor == "visual":
+            matches = match_features(net["feats_a"], net["feats_q"], cell_a, cell_q, anchor.size, query.size,
+                                     self.cfg.matching)
+        else:
+            matches = self._match_shape(anchor, query, mask_a, mask_q, net)
         timings["matching"] = time.perf_counter() - t0
         return solve_pose(matches, anchor, query, mask_a, mask_q, self.cfg, timings)
+
+    def _match_shape(self, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
+                     net: dict | None) -> Matches:
+        """Matches between the masked object clouds by geometric or fused point descriptors."""
+        from oryon.descriptors import object_clouds, point_descriptors
+
+        mc = self.cfg.matching
+        cloud_a, cloud_q = object_clouds(anchor.depth, anchor.K, mask_a, query.depth, query.K, mask_q, mc.geometric)
+        desc = [point_descriptors(cloud, mc.descriptor, mc.geometric.visual_weight,
+                                  None if net is None else net[feats], view.size)
+                for cloud, view, feats in ((cloud_a, anchor, "feats_a"), (cloud_q, query, "feats_q"))]
+        return match_points(desc[0], desc[1], cloud_a, cloud_q, mc)
 
 
 def write_outputs(out_dir: str | Path, anchor: View, query: View, prompt: str, result: PoseResult,

@@ -40,7 +40,7 @@ class SynthConfig:
     shadows: bool = True
     mask_tol_mm: float = 1.0               # |object depth - scene depth| below this = visible
     depth_noise: bool = False              # sensor-like noise and holes (off: exact GT depth)
-    depth_noise_std_mm: float = 1.5        # at 1 m, grows with z^2
+    depth_noise_std_mm: float = 4.0        # at 1 m, grows with z^2 (consumer RGB-D sensors: a few mm at 1 m)
     depth_hole_fraction: float = 0.01
     pairs_per_scene: int = 8               # scenes rendered ~ n_pairs / pairs_per_scene (at least min_scenes)
     min_scenes: int = 4

@@ -27,7 +27,10 @@ from oryon.data.rendering import Renderer
 from oryon.data.scenes import SynthConfig, render_scene, sample_scene, scene_object_ids
 from oryon.errors import OryonInputError
 
-SPLITS = ("train", "test")
+SPLITS = ("train", "val", "test")
+# Which objects each split renders: validation = training objects in new scenes (scenes differ because
+# every scene's random stream depends on the split name), so thresholds are never chosen on test objects.
+OBJECT_SPLIT = {"train": "train", "val": "train", "test": "test"}
 DEPTH_SCALE = 0.1  # mm per depth PNG unit
 
 
@@ -83,7 +86,7 @@ def render_split_scenes(out_dir: Path, split: str, scene_ids, seed: int, config:
                         objects: dict[int, dict], models_info: dict[int, dict], store: _ModelStore,
                         renderer: Renderer, progress=None) -> tuple[float, int]:
     """Render the missing scenes of `scene_ids`; returns (seconds spent rendering, frames rendered)."""
-    split_ids = sorted(i for i, m in objects.items() if m.get("split") == split)
+    split_ids = sorted(i for i, m in objects.items() if m.get("split") == OBJECT_SPLIT[split])
     render_s, frames = 0.0, 0
     for sid in scene_ids:
         final = bop.scene_dir(out_dir, split, sid)
@@ -133,8 +136,8 @@ def synthesize(out_dir: str | Path, split: str, n_pairs: int, seed: int = 0, con
             copy_models(models_from, models_dir)
     objects = {int(k): v for k, v in json.loads((models_dir / "objects.json").read_text()).items()}
     models_info = bop.read_models_info(models_dir / "models_info.json")
-    if not any(m.get("split") == split for m in objects.values()):
-        raise OryonInputError(f"no {split} objects in {models_dir / 'objects.json'}")
+    if not any(m.get("split") == OBJECT_SPLIT[split] for m in objects.values()):
+        raise OryonInputError(f"no {OBJECT_SPLIT[split]} objects in {models_dir / 'objects.json'}")
     min_matches = config.min_matches_train if split == "train" else config.min_matches_test
     min_px = int(config.min_px_visib * config.width * config.height / (640 * 480))
     n_scenes = max(config.min_scenes, math.ceil(n_pairs / config.pairs_per_scene))

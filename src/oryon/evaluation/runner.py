@@ -15,52 +15,56 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from oryon.baselines.fpfh import FpfhBaselineConfig
 from oryon.config import PipelineConfig
 from oryon.data.bop import BopDataset, read_json, write_json_atomic
 from oryon.errors import OryonInputError
 
-METHODS = ("oryon", "sift", "xfeat", "gt-corr")
+METHODS = ("oryon", "sift", "xfeat", "fpfh", "gt-corr")
 PRIORS = ("predicted", "oracle")
 PROMPTS = ("full", "name", "misleading", "object")
+SOLVER_LABELS = {"spectral": "Spectral", "ransac": "RANSAC"}
 
 
 @dataclass
 class EvalConfig:
     """What to evaluate. `prior` is the mask that restricts matching (GT visible masks for `oracle`,
-    Oryon's predicted masks for `predicted`); gt-corr always uses oracle masks."""
+    Oryon's predicted masks for `predicted`); gt-corr always uses oracle masks. The model, the solver and
+    every other pipeline setting live in `pipeline` (one home: `--model` and `--solver` set them)."""
 
     method: str = "oryon"
     prior: str = "predicted"
-    solver: str = "spectral"
     prompt: str = "full"
-    model: str = "lite"
     limit: int | None = None
     workers: int = 2
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
+    fpfh: FpfhBaselineConfig = field(default_factory=FpfhBaselineConfig)
 
     def validate(self) -> "EvalConfig":
         for name, value, allowed in (("method", self.method, METHODS), ("prior", self.prior, PRIORS),
                                      ("prompt", self.prompt, PROMPTS)):
             if value not in allowed:
                 raise OryonInputError(f"unknown {name} {value!r}, choose one of {allowed}")
-        defaults = PipelineConfig()
-        for name, top, inner, default in (("model", self.model, self.pipeline.model, defaults.model),
-                                          ("solver", self.solver, self.pipeline.registration.solver,
-                                           defaults.registration.solver)):
-            if inner not in (top, default):
-                raise OryonInputError(f"pipeline {name} {inner!r} conflicts with --{name} {top!r}: use --{name}")
-        self.pipeline.model = self.model
-        self.pipeline.registration.solver = self.solver
         self.pipeline.registration.__post_init__()
         return self
 
+    @property
+    def uses_network(self) -> bool:
+        """Whether the network runs: Oryon itself, or any method on predicted masks."""
+        return self.method == "oryon" or self.prior == "predicted" and self.method != "gt-corr"
+
     def table_row(self) -> dict:
         """This experiment's labels for `results_table` (method, mask prior, solver)."""
-        method = {"oryon": "Oryon", "sift": "SIFT", "xfeat": "XFeat+LighterGlue", "gt-corr": "GT corr."}[self.method]
+        names = {"oryon": "Oryon", "sift": "SIFT", "xfeat": "XFeat+LighterGlue", "fpfh": "FPFH", "gt-corr": "GT corr."}
+        method, pc = names[self.method], self.pipeline
+        if self.method == "oryon":
+            parts = [pc.matching.descriptor] + ["verify"] * pc.registration.verify + ["ICP"] * pc.registration.icp
+            method += f" ({', '.join(parts)})"
         if self.prompt != "full":
             method += f" (prompt: {self.prompt})"
         mask = "Oracle" if self.method == "gt-corr" or self.prior == "oracle" else "Predicted"
-        return {"method": method, "mask": mask, "solver": {"spectral": "Spectral", "ransac": "RANSAC"}[self.solver]}
+        solver = "RANSAC + ICP (Open3D)" if self.method == "fpfh" else SOLVER_LABELS[pc.registration.solver]
+        return {"method": method, "mask": mask, "solver": solver}
 
 
 class _Worker:
@@ -73,14 +77,13 @@ class _Worker:
         self.cfg = cfg
         self.metrics_cfg = MetricsConfig()
         self.objects: dict = {}
-        needs_net = cfg.method == "oryon" or cfg.prior == "predicted" and cfg.method != "gt-corr"
         self.pipe = None
-        if needs_net:
+        if cfg.uses_network:
             from oryon.pipeline import OryonPipeline
 
-            self.pipe = OryonPipeline.from_pretrained(cfg.model, cfg=cfg.pipeline)
+            self.pipe = OryonPipeline.from_pretrained(cfg.pipeline.model, cfg=cfg.pipeline)
         self.matcher = None
-        if cfg.method != "oryon":
+        if cfg.method not in ("oryon", "fpfh"):
             from oryon.baselines import make_matcher
 
             self.matcher = make_matcher("gt" if cfg.method == "gt-corr" else cfg.method)
@@ -100,7 +103,7 @@ class _Worker:
         from oryon.data.pairs import gt_correspondences
         from oryon.data.prompts import prompt_variant
         from oryon.metrics import camera_distance, pair_ious, score_relative_pose
-        from oryon.pipeline import solve_pose
+        from oryon.pipeline import PoseResult, solve_pose
 
         cfg, ds = self.cfg, self.ds
         t_start = time.perf_counter()
@@ -120,10 +123,18 @@ class _Worker:
                 mask_a, mask_q = self.pipe.predict_masks(view_a, view_q, prompt)
             timings["network"] = time.perf_counter() - t0
             t0 = time.perf_counter()
-            gt_uv = gt_correspondences(ds, pair) if self.matcher.needs_gt else None
-            matches = self.matcher(view_a.rgb, view_q.rgb, mask_a, mask_q, gt_uv=gt_uv)
-            timings["matching"] = time.perf_counter() - t0
-            result = solve_pose(matches, view_a, view_q, mask_a, mask_q, cfg.pipeline, {})
+            if cfg.method == "fpfh":
+                from oryon.baselines.fpfh import fpfh_registration
+
+                matches, reg = fpfh_registration(view_a.depth, view_a.K, mask_a, view_q.depth, view_q.K, mask_q,
+                                                 cfg.fpfh)
+                result = PoseResult(reg.T, mask_a, mask_q, matches, reg.inliers, reg.confidence, reg.reason,
+                                    {"registration": time.perf_counter() - t0})
+            else:
+                gt_uv = gt_correspondences(ds, pair) if self.matcher.needs_gt else None
+                matches = self.matcher(view_a.rgb, view_q.rgb, mask_a, mask_q, gt_uv=gt_uv)
+                timings["matching"] = time.perf_counter() - t0
+                result = solve_pose(matches, view_a, view_q, mask_a, mask_q, cfg.pipeline, {})
         timings.update(result.timings)
 
         t0 = time.perf_counter()

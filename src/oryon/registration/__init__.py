@@ -4,7 +4,9 @@
 had offline, so we use its training-free spatial-consistency core with SC2-PCR's second-order
 consistency) or to RANSAC + Kabsch (the paper's ablation baseline), then optionally refines with ICP.
 
-Confidence = sqrt(inlier ratio * min(1, #inliers / confidence_saturation)): a pose backed by few
+With `verify`, the solver proposes several hypotheses and the one most consistent with the observed
+depth of both views wins (`oryon.registration.verify`); the confidence is then that consistency score.
+Otherwise confidence = sqrt(inlier ratio * min(1, #inliers / confidence_saturation)): a pose backed by few
 inliers, or by a small share of the matches, is not trusted.
 """
 from __future__ import annotations
@@ -18,6 +20,7 @@ from oryon.registration.icp import icp_refine
 from oryon.registration.ransac import ransac_kabsch
 from oryon.registration.result import RegistrationResult, confidence, residuals
 from oryon.registration.spectral import spectral_registration
+from oryon.registration.verify import DepthEvidence, best_verified, consistency_score
 
 SOLVERS = ("spectral", "ransac")
 
@@ -42,12 +45,18 @@ class RegistrationConfig:
     icp_iterations: int = 30
     icp_max_distance: float = 20.0
     icp_trim_ratio: float = 0.8
+    verify: bool = False
+    verify_hypotheses: int = 10
+    verify_tolerance: float = 10.0
+    free_space_weight: float = 1.0
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
             raise OryonInputError(f"unknown registration solver {self.solver!r}, choose one of {SOLVERS}")
         if self.inlier_threshold <= 0:
             raise OryonInputError(f"inlier threshold must be positive, got {self.inlier_threshold}")
+        if self.verify_hypotheses < 1 or self.verify_tolerance <= 0:
+            raise OryonInputError("registration.verify_hypotheses must be >= 1 and verify_tolerance positive")
 
 
 def register(
@@ -56,31 +65,49 @@ def register(
     cfg: RegistrationConfig | None = None,
     cloud_a: np.ndarray | None = None,
     cloud_q: np.ndarray | None = None,
+    evidence: tuple[DepthEvidence, DepthEvidence] | None = None,
 ) -> RegistrationResult:
     """Estimate T_aq from (M, 3) correspondences P_a -> P_q in mm.
 
     cloud_a, cloud_q: (N, 3) / (K, 3) masked object clouds of both views, needed when cfg.icp is on.
+    evidence: the anchor's and the query's depth evidence, needed when cfg.verify is on.
     Failures (too few or inconsistent correspondences) come back as results with T = None and a reason.
     """
     cfg = cfg or RegistrationConfig()
     if cfg.icp and (cloud_a is None or cloud_q is None):
         raise OryonInputError("ICP refinement needs the object point clouds of both views")
+    if cfg.verify and evidence is None:
+        raise OryonInputError("pose verification needs the depth evidence of both views")
+    count = cfg.verify_hypotheses if cfg.verify else 1
     if cfg.solver == "ransac":
         result = ransac_kabsch(P_a, P_q, cfg.inlier_threshold, cfg.ransac_iterations, cfg.seed,
-                               saturation=cfg.confidence_saturation)
+                               saturation=cfg.confidence_saturation, num_hypotheses=count)
     else:
         result = spectral_registration(P_a, P_q, cfg.inlier_threshold, max_seeds=cfg.spectral_max_seeds,
                                        k1=cfg.spectral_k1, k2=cfg.spectral_k2,
-                                       saturation=cfg.confidence_saturation)
-    if not (cfg.icp and result.success):
+                                       saturation=cfg.confidence_saturation, num_hypotheses=count)
+    if not result.success or not (cfg.icp or cfg.verify):
         return result
-    T = icp_refine(result.T, cloud_a, cloud_q, cfg.icp_iterations, cfg.icp_max_distance, cfg.icp_trim_ratio,
-                   seed=cfg.seed)
+    T, score = result.T, None
+    if cfg.verify:
+        hypotheses = result.hypotheses if result.hypotheses is not None else result.T[None]
+        best, scores = best_verified(hypotheses, *evidence, cfg.verify_tolerance, cfg.free_space_weight)
+        T, score = hypotheses[best], scores[best]
+    if cfg.icp:
+        T_icp = icp_refine(T, cloud_a, cloud_q, cfg.icp_iterations, cfg.icp_max_distance, cfg.icp_trim_ratio,
+                           seed=cfg.seed)
+        # ICP can slide two partial views into a wrong overlap: keep it only if the depth agrees more
+        score_icp = None if score is None else consistency_score(T_icp, *evidence, cfg.verify_tolerance,
+                                                                  cfg.free_space_weight)
+        if score is None or score_icp >= score:
+            T, score = T_icp, score_icp
     inliers = residuals(T, np.asarray(P_a, dtype=np.float64), np.asarray(P_q, dtype=np.float64)) < cfg.inlier_threshold
-    return RegistrationResult(T, inliers, confidence(inliers, cfg.confidence_saturation), None)
+    conf = confidence(inliers, cfg.confidence_saturation) if score is None else float(np.clip(score, 0.0, 1.0))
+    return RegistrationResult(T, inliers, conf, None)
 
 
 __all__ = [
+    "DepthEvidence",
     "RegistrationConfig",
     "RegistrationResult",
     "register",

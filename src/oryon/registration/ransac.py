@@ -39,6 +39,7 @@ def ransac_kabsch(
     seed: int = 0,
     success_prob: float = 0.999,
     saturation: int = 50,
+    num_hypotheses: int = 1,
 ) -> RegistrationResult:
     """Robust rigid registration P_q ~ T P_a by RANSAC over 3-point Kabsch fits.
 
@@ -49,13 +50,14 @@ def ransac_kabsch(
         seed: random seed (results are deterministic for a seed).
         success_prob: stop early when an all-inlier sample was drawn with this probability.
         saturation: inlier count at which the count term of the confidence saturates.
+        num_hypotheses: how many of the best samples to return (`RegistrationResult.hypotheses`).
     """
     P_a, P_q = check_correspondences(P_a, P_q)
     if (fail := too_few(P_a)) is not None:
         return fail
     rng = np.random.default_rng(seed)
     n = len(P_a)
-    best_T, best_score, best_count, drawn = None, -np.inf, 0, 0
+    best_Ts, best_scores, best_count, drawn = np.zeros((0, 4, 4)), np.zeros(0), 0, 0
     while drawn < iterations:
         count = min(_CHUNK, iterations - drawn)
         idx = _samples(rng, n, count)
@@ -66,14 +68,15 @@ def ransac_kabsch(
         Ts = np.stack([kabsch(P_a[i], P_q[i]) for i in idx])
         r = batch_residuals(Ts, P_a, P_q)
         scores = truncated_score(r, threshold)
-        k = int(np.argmax(scores))
-        if scores[k] > best_score:
-            best_T, best_score = Ts[k], scores[k]
+        # keep the num_hypotheses best samples so far (ties: the earlier sample first)
+        pool_Ts, pool_scores = np.concatenate([best_Ts, Ts]), np.concatenate([best_scores, scores])
+        top = np.argsort(-pool_scores, kind="stable")[:num_hypotheses]
+        best_Ts, best_scores = pool_Ts[top], pool_scores[top]
         best_count = max(best_count, int((r < threshold).sum(1).max()))
         # Standard adaptive stopping: samples needed for an all-inlier draw at the best inlier ratio so far.
         w = best_count / n
         if w >= 1.0 or drawn >= np.log(1 - success_prob) / np.log(max(1 - w**3, 1e-12)):
             break
-    if best_T is None:
+    if len(best_Ts) == 0:
         return RegistrationResult.failure("all samples degenerate (collinear points)", n)
-    return finish(best_T, P_a, P_q, threshold, saturation)
+    return finish(best_Ts, P_a, P_q, threshold, saturation)

@@ -13,12 +13,17 @@ MIN_CORRESPONDENCES = 3
 
 @dataclass
 class RegistrationResult:
-    """T: (4, 4) T_aq in mm or None on failure; inliers: (M,) bool; confidence in 0..1; reason on failure."""
+    """T: (4, 4) T_aq in mm or None on failure; inliers: (M,) bool; confidence in 0..1; reason on failure.
+
+    hypotheses: (S, 4, 4) the solver's best candidate poses (T first), each refit on its inliers, for a
+        verification step to choose from; None when the solver gave only T.
+    """
 
     T: np.ndarray | None
     inliers: np.ndarray
     confidence: float
     reason: str | None = None
+    hypotheses: np.ndarray | None = None
 
     @property
     def success(self) -> bool:
@@ -65,9 +70,10 @@ def truncated_score(r: np.ndarray, threshold: float) -> np.ndarray:
     return np.clip(1.0 - (r / threshold) ** 2, 0.0, None).sum(-1)
 
 
-def best_hypothesis(Ts: np.ndarray, P_a: np.ndarray, P_q: np.ndarray, threshold: float) -> int:
-    """Index of the best-scoring (truncated score) of S hypotheses (S, 4, 4)."""
-    return int(np.argmax(truncated_score(batch_residuals(Ts, P_a, P_q), threshold)))
+def ranked_hypotheses(Ts: np.ndarray, P_a: np.ndarray, P_q: np.ndarray, threshold: float, count: int) -> np.ndarray:
+    """The `count` best of S hypotheses (S, 4, 4) by truncated score, best first: (min(S, count), 4, 4)."""
+    scores = truncated_score(batch_residuals(Ts, P_a, P_q), threshold)
+    return Ts[np.argsort(-scores, kind="stable")[:count]]
 
 
 def refit(
@@ -104,10 +110,13 @@ def confidence(inliers: np.ndarray, saturation: int) -> float:
 
 
 def finish(
-    T: np.ndarray, P_a: np.ndarray, P_q: np.ndarray, threshold: float, saturation: int
+    Ts: np.ndarray, P_a: np.ndarray, P_q: np.ndarray, threshold: float, saturation: int
 ) -> RegistrationResult:
-    """Refit a winning hypothesis and wrap it; fewer than 3 inliers is a failure."""
-    T, inliers = refit(T, P_a, P_q, threshold)
+    """Refit ranked hypotheses (S, 4, 4), best first, and wrap the winner; fewer than 3 inliers is a
+    failure. With S > 1 the refit runners-up come along as `hypotheses` for verification."""
+    refits = [refit(T, P_a, P_q, threshold) for T in Ts]
+    T, inliers = refits[0]
+    alternatives = np.stack([t for t, ok in refits if ok.sum() >= MIN_CORRESPONDENCES] or [T])
     if inliers.sum() < MIN_CORRESPONDENCES:
         return RegistrationResult.failure(
             f"no consistent hypothesis ({int(inliers.sum())} inliers < {MIN_CORRESPONDENCES})", len(P_a)
@@ -116,4 +125,5 @@ def finish(
     spread = np.linalg.svd(P_a[inliers] - P_a[inliers].mean(0), compute_uv=False)[1] / np.sqrt(inliers.sum())
     if spread < 0.1 * threshold:
         return RegistrationResult.failure(f"degenerate inliers (collinear, spread {spread:.2f} mm)", len(P_a))
-    return RegistrationResult(T, inliers, confidence(inliers, saturation), None)
+    return RegistrationResult(T, inliers, confidence(inliers, saturation), None,
+                              alternatives if len(Ts) > 1 else None)

@@ -21,9 +21,9 @@ from oryon.geometry import kabsch
 from oryon.registration.result import (
     MIN_CORRESPONDENCES,
     RegistrationResult,
-    best_hypothesis,
     check_correspondences,
     finish,
+    ranked_hypotheses,
     too_few,
 )
 
@@ -79,6 +79,7 @@ def spectral_registration(
     k1: int = 30,
     k2: int = 20,
     saturation: int = 50,
+    num_hypotheses: int = 1,
 ) -> RegistrationResult:
     """Robust rigid registration P_q ~ T P_a by spatial consistency (no sampling, deterministic).
 
@@ -88,6 +89,7 @@ def spectral_registration(
         seed_ratio, min_seeds, max_seeds: number of seeds = clip(seed_ratio * M, min_seeds, max_seeds).
         k1, k2: consensus set sizes of the two stages (seed included).
         saturation: inlier count at which the count term of the confidence saturates.
+        num_hypotheses: how many of the best seed hypotheses to return (`RegistrationResult.hypotheses`).
     """
     P_a, P_q = check_correspondences(P_a, P_q)
     if (fail := too_few(P_a)) is not None:
@@ -107,4 +109,4 @@ def spectral_registration(
     if not hypotheses:
         return RegistrationResult.failure("no spatially consistent correspondences", n)
     Ts = np.stack(hypotheses)
-    return finish(Ts[best_hypothesis(Ts, P_a, P_q, threshold)], P_a, P_q, threshold, saturation)
+    return finish(ranked_hypotheses(Ts, P_a, P_q, threshold, num_hypotheses), P_a, P_q, threshold, saturation)

@@ -1,0 +1,65 @@
+"""Pose verification against the observed depth of both views.
+
+A hypothesis T_aq is good when the anchor's object points, moved into the query camera, lie on the
+query's observed surface inside the query mask, and none of them lies in front of an observed surface
+(free space: the camera saw through that spot, so the object cannot be there). The same holds the other
+way round with the inverse pose; the score averages both directions, so neither view's occlusions
+decide alone. Points that land behind the observed surface (hidden) or outside the image say nothing.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from oryon.geometry import invert_T, project, transform_points
+
+
+@dataclass
+class DepthEvidence:
+    """What one view offers to check a pose: object points (N, 3) mm (downsampled masked cloud), the depth
+    (H, W) mm with 0 = missing, intrinsics K (3, 3) and the object mask (H, W) bool."""
+
+    points: np.ndarray
+    depth: np.ndarray
+    K: np.ndarray
+    mask: np.ndarray
+
+
+def one_way_consistency(T: np.ndarray, src: DepthEvidence, dst: DepthEvidence,
+                        tolerance: float) -> tuple[float, float]:
+    """Share of src's points that, moved by T (4, 4) into dst's camera, land on dst's observed object
+    surface (|z - depth| < tolerance mm, inside dst's mask), and share that land in dst's free space
+    (z < depth - tolerance). Both over all src points."""
+    if len(src.points) == 0:
+        return 0.0, 0.0
+    moved = transform_points(T, src.points)
+    H, W = dst.depth.shape
+    front = moved[:, 2] > 1e-6
+    uv = np.full((len(moved), 2), -1, dtype=np.int64)
+    uv[front] = np.rint(project(moved[front], dst.K)).astype(np.int64)
+    inside = front & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+    idx = np.nonzero(inside)[0]
+    observed = dst.depth[uv[idx, 1], uv[idx, 0]].astype(np.float64)
+    z = moved[idx, 2]
+    seen = observed > 0
+    on_surface = seen & (np.abs(z - observed) < tolerance) & dst.mask[uv[idx, 1], uv[idx, 0]]
+    in_free_space = seen & (z < observed - tolerance)
+    n = len(src.points)
+    return float(on_surface.sum()) / n, float(in_free_space.sum()) / n
+
+
+def consistency_score(T: np.ndarray, anchor: DepthEvidence, query: DepthEvidence, tolerance: float,
+                      free_space_weight: float) -> float:
+    """Symmetric depth-consistency score of T_aq in [-w, 1]: mean over A -> Q (T) and Q -> A (T^-1) of
+    (share on the observed object surface) - w (share in free space)."""
+    on_aq, free_aq = one_way_consistency(T, anchor, query, tolerance)
+    on_qa, free_qa = one_way_consistency(invert_T(T), query, anchor, tolerance)
+    return 0.5 * ((on_aq - free_space_weight * free_aq) + (on_qa - free_space_weight * free_qa))
+
+
+def best_verified(Ts: np.ndarray, anchor: DepthEvidence, query: DepthEvidence, tolerance: float,
+                  free_space_weight: float) -> tuple[int, np.ndarray]:
+    """Index of the best of S hypotheses (S, 4, 4) by `consistency_score`, and the (S,) scores."""
+    scores = np.array([consistency_score(T, anchor, query, tolerance, free_space_weight) for T in Ts])
+    return int(np.argmax(scores)), scores
