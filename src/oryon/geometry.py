@@ -94,22 +94,28 @@ def backproject_pixels(depth: np.ndarray, K: np.ndarray, uv: np.ndarray) -> np.n
 
 
 def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
-    """Least-squares rigid transform (no scale) mapping src onto dst.
+    """Least-squares rigid transform (no scale) mapping src onto dst, for one or a batch of point sets.
 
     Args:
-        src, dst: (N, 3) corresponding points, N >= 3.
-        weights: optional (N,) non-negative weights.
+        src, dst: (..., N, 3) corresponding points, N >= 3.
+        weights: optional (..., N) non-negative weights.
     Returns:
-        (4, 4) transform T with dst ~ T(src).
+        (..., 4, 4) transforms T with dst ~ T(src).
     """
-    w = np.ones(len(src)) if weights is None else np.asarray(weights, dtype=np.float64)
-    w = w / max(w.sum(), 1e-12)
-    mu_s, mu_d = w @ src, w @ dst
-    H = (src - mu_s).T @ ((dst - mu_d) * w[:, None])
+    src, dst = np.asarray(src, dtype=np.float64), np.asarray(dst, dtype=np.float64)
+    w = np.ones(src.shape[:-1]) if weights is None else np.asarray(weights, dtype=np.float64)
+    w = w / np.maximum(w.sum(-1, keepdims=True), 1e-12)
+    mu_s, mu_d = np.einsum("...n,...ni->...i", w, src), np.einsum("...n,...ni->...i", w, dst)
+    H = np.einsum("...ni,...nj->...ij", src - mu_s[..., None, :], (dst - mu_d[..., None, :]) * w[..., None])
     U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R = Vt.T @ D @ U.T
-    return make_T(R, mu_d - R @ mu_s)
+    V, Ut = np.swapaxes(Vt, -1, -2), np.swapaxes(U, -1, -2)
+    D = np.broadcast_to(np.eye(3), H.shape).copy()
+    D[..., 2, 2] = np.sign(np.linalg.det(V @ Ut))
+    R = V @ D @ Ut
+    T = np.broadcast_to(np.eye(4), H.shape[:-2] + (4, 4)).copy()
+    T[..., :3, :3] = R
+    T[..., :3, 3] = mu_d - np.einsum("...ij,...j->...i", R, mu_s)
+    return T
 
 
 def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, float]:

@@ -24,6 +24,8 @@ class Matches:
     uv_a: (M, 2) float anchor pixels (u, v); uv_q: (M, 2) float query pixels; scores: (M,) higher = better.
     P_a, P_q: optional (M, 3) camera points in mm, for matches made between 3D points (shape descriptors):
         they are used as they are instead of being read back from depth at the pixels.
+    spacing: optional sampling step (mm) of those points (the voxel): two views sample a surface at
+        different places, so registration tolerances must not be tighter than this.
     """
 
     uv_a: np.ndarray
@@ -31,6 +33,7 @@ class Matches:
     scores: np.ndarray
     P_a: np.ndarray | None = None
     P_q: np.ndarray | None = None
+    spacing: float | None = None
 
     def __post_init__(self) -> None:
         self.uv_a = np.asarray(self.uv_a, dtype=np.float64).reshape(-1, 2)
@@ -60,7 +63,8 @@ class Matches:
         """Matches at a bool mask or integer index array."""
         if self.P_a is None:
             return Matches(self.uv_a[index], self.uv_q[index], self.scores[index])
-        return Matches(self.uv_a[index], self.uv_q[index], self.scores[index], self.P_a[index], self.P_q[index])
+        return Matches(self.uv_a[index], self.uv_q[index], self.scores[index], self.P_a[index], self.P_q[index],
+                       self.spacing)
 
     def top(self, k: int) -> "Matches":
         """The k best-scoring matches, best first (stable for ties)."""
@@ -182,7 +186,7 @@ def match_points(desc_a: np.ndarray, desc_q: np.ndarray, cloud_a, cloud_q, cfg: 
     if len(desc_a) == 0 or len(desc_q) == 0:
         return Matches.empty()
     ia, iq, scores = nearest_neighbour_matches(desc_a, desc_q, cfg.geometric.max_dist, cfg.geometric.mutual)
-    matches = Matches(cloud_a.uv[ia], cloud_q.uv[iq], scores, cloud_a.points[ia], cloud_q.points[iq])
+    matches = Matches(cloud_a.uv[ia], cloud_q.uv[iq], scores, cloud_a.points[ia], cloud_q.points[iq], cloud_a.voxel)
     return matches.top(cfg.max_matches)
 
 

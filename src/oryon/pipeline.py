@@ -22,7 +22,7 @@ from oryon.data.view import View
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject
 from oryon.matching import Matches, lift_matches, match_features, match_points
-from oryon.registration import DepthEvidence, RegistrationResult, register
+from oryon.registration import DepthEvidence, RegistrationResult, for_spacing, register
 
 EVIDENCE_POINTS = 2000  # object points per view used to verify a pose: plenty for shares, cheap to project
 
@@ -91,7 +91,7 @@ def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, 
     t0 = time.perf_counter()
     P_a, P_q, keep = lift_matches(matches, anchor.depth, anchor.K, query.depth, query.K)
     lifted = matches.subset(keep)
-    clouds, rc = {}, cfg.registration
+    clouds, rc = {}, for_spacing(cfg.registration, matches.spacing)
     if rc.icp or rc.verify:
         clouds = {"cloud_a": backproject(anchor.depth, anchor.K, mask_a)[0],
                   "cloud_q": backproject(query.depth, query.K, mask_q)[0]}

@@ -11,6 +11,7 @@ inliers, or by a small share of the matches, is not trusted.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +21,7 @@ from oryon.registration.icp import icp_refine
 from oryon.registration.ransac import ransac_kabsch
 from oryon.registration.result import RegistrationResult, confidence, residuals
 from oryon.registration.spectral import spectral_registration
-from oryon.registration.verify import DepthEvidence, best_verified, consistency_score
+from oryon.registration.verify import DepthEvidence, best_verified, consistency_score, flipped_hypotheses
 
 SOLVERS = ("spectral", "ransac")
 
@@ -31,11 +32,19 @@ class RegistrationConfig:
 
     inlier_threshold = 10 mm: about 5% of a 100-300 mm tabletop object, and above the error of a match
     localised to one 192 x 192 feature cell (~2.5-3.5 px, 3-5 mm at 0.5-1 m) plus depth noise.
+    spacing_factor: for matches between sampled 3D points (spacing s mm, `Matches.spacing`), the inlier
+        threshold and verification tolerance are at least spacing_factor x s and the ICP distance twice that.
+    verify: choose among the solver's `verify_hypotheses` best hypotheses by depth consistency
+        (`oryon.registration.verify`): points within `verify_tolerance` mm of the observed surface count
+        for a pose, points in free space against it, with weight `free_space_weight`. The 180-degree flips
+        of the `verify_flips` best hypotheses join the candidates; with `icp`, every candidate is first
+        refined by a short ICP (`verify_icp_iterations` on `verify_icp_points` points per view).
     """
 
     solver: str = "spectral"
     inlier_threshold: float = 10.0
     ransac_iterations: int = 5000
+    ransac_edge_ratio: float = 0.9
     seed: int = 0
     spectral_max_seeds: int = 100
     spectral_k1: int = 30
@@ -45,10 +54,14 @@ class RegistrationConfig:
     icp_iterations: int = 30
     icp_max_distance: float = 20.0
     icp_trim_ratio: float = 0.8
+    spacing_factor: float = 1.5
     verify: bool = False
     verify_hypotheses: int = 10
     verify_tolerance: float = 10.0
     free_space_weight: float = 1.0
+    verify_flips: int = 3
+    verify_icp_iterations: int = 10
+    verify_icp_points: int = 500
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
@@ -57,6 +70,16 @@ class RegistrationConfig:
             raise OryonInputError(f"inlier threshold must be positive, got {self.inlier_threshold}")
         if self.verify_hypotheses < 1 or self.verify_tolerance <= 0:
             raise OryonInputError("registration.verify_hypotheses must be >= 1 and verify_tolerance positive")
+
+
+def for_spacing(cfg: RegistrationConfig, spacing: float | None) -> RegistrationConfig:
+    """`cfg` with tolerances no tighter than the sampling step of the matched points (see spacing_factor)."""
+    if spacing is None:
+        return cfg
+    tol = cfg.spacing_factor * spacing
+    return dataclasses.replace(cfg, inlier_threshold=max(cfg.inlier_threshold, tol),
+                               verify_tolerance=max(cfg.verify_tolerance, tol),
+                               icp_max_distance=max(cfg.icp_max_distance, 2 * tol))
 
 
 def register(
@@ -81,7 +104,8 @@ def register(
     count = cfg.verify_hypotheses if cfg.verify else 1
     if cfg.solver == "ransac":
         result = ransac_kabsch(P_a, P_q, cfg.inlier_threshold, cfg.ransac_iterations, cfg.seed,
-                               saturation=cfg.confidence_saturation, num_hypotheses=count)
+                               saturation=cfg.confidence_saturation, num_hypotheses=count,
+                               edge_ratio=cfg.ransac_edge_ratio)
     else:
         result = spectral_registration(P_a, P_q, cfg.inlier_threshold, max_seeds=cfg.spectral_max_seeds,
                                        k1=cfg.spectral_k1, k2=cfg.spectral_k2,
@@ -90,8 +114,14 @@ def register(
         return result
     T, score = result.T, None
     if cfg.verify:
+        anchor, query = evidence
         hypotheses = result.hypotheses if result.hypotheses is not None else result.T[None]
-        best, scores = best_verified(hypotheses, *evidence, cfg.verify_tolerance, cfg.free_space_weight)
+        hypotheses = np.concatenate([hypotheses, flipped_hypotheses(hypotheses[: cfg.verify_flips], anchor.points)])
+        if cfg.icp:
+            src, dst = anchor.points[: cfg.verify_icp_points], query.points[: cfg.verify_icp_points]
+            hypotheses = np.stack([icp_refine(T, src, dst, cfg.verify_icp_iterations, cfg.icp_max_distance,
+                                              cfg.icp_trim_ratio, seed=cfg.seed) for T in hypotheses])
+        best, scores = best_verified(hypotheses, anchor, query, cfg.verify_tolerance, cfg.free_space_weight)
         T, score = hypotheses[best], scores[best]
     if cfg.icp:
         T_icp = icp_refine(T, cloud_a, cloud_q, cfg.icp_iterations, cfg.icp_max_distance, cfg.icp_trim_ratio,

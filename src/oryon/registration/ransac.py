@@ -11,13 +11,14 @@ from oryon.geometry import kabsch
 from oryon.registration.result import (
     RegistrationResult,
     batch_residuals,
+    distinct_best,
     check_correspondences,
     finish,
     too_few,
     truncated_score,
 )
 
-_CHUNK = 256
+_CHUNK = 2048
 
 
 def _samples(rng: np.random.Generator, n: int, count: int) -> np.ndarray:
@@ -31,6 +32,18 @@ def _non_degenerate(P: np.ndarray, idx: np.ndarray, min_area: float) -> np.ndarr
     return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1) > min_area
 
 
+def _edges_agree(P_a: np.ndarray, P_q: np.ndarray, idx: np.ndarray, ratio: float) -> np.ndarray:
+    """(count,) bool: every side of the sample's triangle has about the same length in A and Q (a rigid
+    motion keeps lengths), so most outlier samples are dropped before any fit (Open3D's edge checker)."""
+    pairs = ((0, 1), (1, 2), (0, 2))
+    ok = np.ones(len(idx), dtype=bool)
+    for i, j in pairs:
+        la = np.linalg.norm(P_a[idx[:, i]] - P_a[idx[:, j]], axis=1)
+        lq = np.linalg.norm(P_q[idx[:, i]] - P_q[idx[:, j]], axis=1)
+        ok &= np.minimum(la, lq) >= ratio * np.maximum(la, lq)
+    return ok
+
+
 def ransac_kabsch(
     P_a: np.ndarray,
     P_q: np.ndarray,
@@ -40,6 +53,7 @@ def ransac_kabsch(
     success_prob: float = 0.999,
     saturation: int = 50,
     num_hypotheses: int = 1,
+    edge_ratio: float = 0.9,
 ) -> RegistrationResult:
     """Robust rigid registration P_q ~ T P_a by RANSAC over 3-point Kabsch fits.
 
@@ -51,6 +65,8 @@ def ransac_kabsch(
         success_prob: stop early when an all-inlier sample was drawn with this probability.
         saturation: inlier count at which the count term of the confidence saturates.
         num_hypotheses: how many of the best samples to return (`RegistrationResult.hypotheses`).
+        edge_ratio: samples whose triangle sides differ between A and Q by more than this ratio are
+            skipped (0 keeps every sample).
     """
     P_a, P_q = check_correspondences(P_a, P_q)
     if (fail := too_few(P_a)) is not None:
@@ -62,15 +78,15 @@ def ransac_kabsch(
         count = min(_CHUNK, iterations - drawn)
         idx = _samples(rng, n, count)
         drawn += count
-        idx = idx[_non_degenerate(P_a, idx, 0.5 * threshold**2)]
+        idx = idx[_non_degenerate(P_a, idx, 0.5 * threshold**2) & _edges_agree(P_a, P_q, idx, edge_ratio)]
         if len(idx) == 0:
             continue
-        Ts = np.stack([kabsch(P_a[i], P_q[i]) for i in idx])
+        Ts = kabsch(P_a[idx], P_q[idx])
         r = batch_residuals(Ts, P_a, P_q)
         scores = truncated_score(r, threshold)
         # keep the num_hypotheses best samples so far (ties: the earlier sample first)
         pool_Ts, pool_scores = np.concatenate([best_Ts, Ts]), np.concatenate([best_scores, scores])
-        top = np.argsort(-pool_scores, kind="stable")[:num_hypotheses]
+        top = distinct_best(pool_Ts, pool_scores, P_a, threshold, num_hypotheses)
         best_Ts, best_scores = pool_Ts[top], pool_scores[top]
         best_count = max(best_count, int((r < threshold).sum(1).max()))
         # Standard adaptive stopping: samples needed for an all-inlier draw at the best inlier ratio so far.

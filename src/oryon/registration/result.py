@@ -70,10 +70,32 @@ def truncated_score(r: np.ndarray, threshold: float) -> np.ndarray:
     return np.clip(1.0 - (r / threshold) ** 2, 0.0, None).sum(-1)
 
 
+def distinct_best(Ts: np.ndarray, scores: np.ndarray, P_a: np.ndarray, threshold: float,
+                  count: int) -> np.ndarray:
+    """Indices of up to `count` hypotheses (S, 4, 4), best score first, each differing from every better
+    kept one by more than 5 degrees or by `threshold` mm at the centroid of P_a (M, 3): near-copies of one
+    pose would crowd out the alternatives a verification step must see."""
+    order = np.argsort(-scores, kind="stable")[: 16 * count]  # bounded work: near-copies come in bulk
+    if count == 1:
+        return order[:1]
+    centre = P_a.mean(0)
+    moved = np.einsum("sij,j->si", Ts[:, :3, :3], centre) + Ts[:, :3, 3]
+    kept: list[int] = []
+    for i in order:
+        if kept:
+            cos = (np.einsum("kij,ij->k", Ts[kept, :3, :3], Ts[i, :3, :3]) - 1) / 2
+            if np.any((cos > np.cos(np.radians(5.0))) & (np.linalg.norm(moved[kept] - moved[i], axis=1) < threshold)):
+                continue
+        kept.append(int(i))
+        if len(kept) == count:
+            break
+    return np.array(kept, dtype=np.int64)
+
+
 def ranked_hypotheses(Ts: np.ndarray, P_a: np.ndarray, P_q: np.ndarray, threshold: float, count: int) -> np.ndarray:
-    """The `count` best of S hypotheses (S, 4, 4) by truncated score, best first: (min(S, count), 4, 4)."""
+    """The `count` best distinct of S hypotheses (S, 4, 4) by truncated score, best first."""
     scores = truncated_score(batch_residuals(Ts, P_a, P_q), threshold)
-    return Ts[np.argsort(-scores, kind="stable")[:count]]
+    return Ts[distinct_best(Ts, scores, P_a, threshold, count)]
 
 
 def refit(

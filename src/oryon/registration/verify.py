@@ -63,3 +63,22 @@ def best_verified(Ts: np.ndarray, anchor: DepthEvidence, query: DepthEvidence, t
     """Index of the best of S hypotheses (S, 4, 4) by `consistency_score`, and the (S,) scores."""
     scores = np.array([consistency_score(T, anchor, query, tolerance, free_space_weight) for T in Ts])
     return int(np.argmax(scores)), scores
+
+
+def flipped_hypotheses(Ts: np.ndarray, points_a: np.ndarray) -> np.ndarray:
+    """For each hypothesis (S, 4, 4), the three poses turned by 180 degrees about the principal axes of the
+    moved anchor points (N, 3) through their centroid -> (3 S, 4, 4).
+
+    Shape descriptors of nearly symmetric objects (boxes, bottles, shoes) often agree on a pose and on its
+    flip; the solver then proposes only one of the two, and verification must see both to choose."""
+    flips = []
+    for T in Ts:
+        moved = transform_points(T, points_a)
+        centre = moved.mean(0)
+        axes = np.linalg.svd(moved - centre, full_matrices=False)[2]
+        for e in axes:
+            R = 2.0 * np.outer(e, e) - np.eye(3)
+            F = np.eye(4)
+            F[:3, :3], F[:3, 3] = R, centre - R @ centre
+            flips.append(F @ T)
+    return np.stack(flips) if flips else np.zeros((0, 4, 4))
