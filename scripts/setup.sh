@@ -4,7 +4,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES="libosmesa6 sweethome3d-furniture libusb-1.0-0"
+# chromium + chromium-driver: the headless browser of the app / report tests (Debian packages, no download)
+APT_PACKAGES="libosmesa6 sweethome3d-furniture libusb-1.0-0 chromium chromium-driver"
 missing=""
 for p in $APT_PACKAGES; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
 if [ -n "$missing" ]; then

@@ -1,4 +1,4 @@
-"""`oryon` command line: synth, preview, stats, train, evaluate, estimate, demo.
+"""`oryon` command line: synth, preview, stats, train, evaluate, table, report, estimate, demo, app.
 
 Every sub-command turns bad input into one line on stderr and exit code 2; Ctrl-C exits with 130
 (long jobs resume where they stopped when run again).
@@ -138,6 +138,21 @@ def cmd_demo(a) -> int:
     return run_demo(a.out, model=a.model, overrides=a.overrides)
 
 
+def cmd_report(a) -> int:
+    from oryon.evaluation.report import write_report
+
+    path = write_report(a.runs, a.out, thumbnails=not a.no_thumbnails)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_app(a) -> int:
+    from oryon.app.server import serve
+
+    serve(a.host, a.port, preload=a.model)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="oryon", description="Open-vocabulary object 6D pose estimation")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -208,6 +223,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="also write the markdown table here")
     p.set_defaults(func=cmd_table)
 
+    p = sub.add_parser("report", help="one self-contained HTML report of one or several evaluate runs")
+    p.add_argument("runs", nargs="+", help="output folders of `oryon evaluate` (same pairs: side by side)")
+    p.add_argument("--out", required=True, help="the .html file to write")
+    p.add_argument("--no-thumbnails", action="store_true", help="skip the pair thumbnails (no dataset needed)")
+    p.set_defaults(func=cmd_report)
+
     p = sub.add_parser("estimate", help="estimate an object's relative pose between your two RGB-D views")
     for side in ("anchor", "query"):
         p.add_argument(f"--{side}-rgb", required=True)
@@ -230,6 +251,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default="lite")
     _add_overrides(p)
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("app", help="the browser demo on http://HOST:PORT/ (opens on the bundled example pair)")
+    p.add_argument("--host", default="127.0.0.1", help="127.0.0.1 keeps it on this machine")
+    p.add_argument("--port", type=int, default=7860)
+    p.add_argument("--model", default="lite", help="model loaded at start (others load on first use)")
+    p.set_defaults(func=cmd_app)
     return ap
 
 
