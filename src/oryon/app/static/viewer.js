@@ -36,7 +36,7 @@ class CloudViewer {
 
   reset() {
     this.yaw = 0; this.pitch = 0; this.pan = [0, 0];
-    this.distance = Math.hypot(...this.centre) || 1000;
+    this.distance = 1.8 * (Math.hypot(...this.centre) || 600);  // a step back from the query camera: the scene around the object shows
   }
 
   focal() { return this.canvas.width * 0.9; }
