@@ -129,7 +129,8 @@ def _safe_name(name: str) -> str:
 
 
 def load_request_views(req: EstimateRequest) -> tuple[View, View]:
-    """Both views of a request, through `load_view` (uploads are written to a temp folder first)."""
+    """Both views of a request, through `load_view` (uploads are written to a temp folder first).
+    Messages name the user's file (not our temp path) and the view."""
     example = example_dir()
     with tempfile.TemporaryDirectory(prefix="oryon-app-") as tmp:
         views = []
@@ -140,13 +141,15 @@ def load_request_views(req: EstimateRequest) -> tuple[View, View]:
                 if up is None:
                     paths[kind] = example / EXAMPLE_FILES[kind].format(side=side)
                 else:
-                    paths[kind] = Path(tmp) / f"{side}-{kind}-{_safe_name(up.name)}"
+                    (Path(tmp) / f"{side}-{kind}").mkdir()
+                    paths[kind] = Path(tmp) / f"{side}-{kind}" / _safe_name(up.name)
                     paths[kind].write_bytes(up.data)
             try:
                 views.append(load_view(paths["rgb"], paths["depth"], paths["intrinsics"],
                                        req.depth_scales.get(side), name=side))
-            except OryonInputError as e:  # name the user's file, not our temp path
-                raise OryonInputError(str(e).replace(f"{tmp}/{side}-", "").replace(f"{example}/", "example ")) from None
+            except OryonInputError as e:
+                message = re.sub(re.escape(tmp) + r"/[a-z]+-[a-z]+/", "", str(e)).replace(f"{example}/", "example ")
+                raise OryonInputError(message if message.startswith(f"{side}:") else f"{side}: {message}") from None
         return views[0], views[1]
 
 

@@ -104,8 +104,9 @@ function previewOnChange(side) {
 }
 
 $("form").addEventListener("submit", run);
-$("reset").addEventListener("click", () => {
+$("back-to-example").addEventListener("click", () => {
   $("form").reset(); $("overrides").value = "";
+  for (const input of document.querySelectorAll("input[type=file]")) input.value = "";
   for (const side of ["anchor", "query"]) $(`${side}-preview`).src = `/example/${side}_rgb.png`;
   loadDefaults();
 });
