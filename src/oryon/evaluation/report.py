@@ -325,12 +325,14 @@ function sortBy(key,dir){
   const run=key.split('-')[1]||'0', rows=Array.from(body.rows);
   rows.sort((a,b)=>{const d=(num(a,key)-num(b,key))*dir; if(d) return d;
     const t=num(a,'ar-'+run)-num(b,'ar-'+run); if(t) return t; return num(a,'pair')-num(b,'pair');});
-  rows.forEach(r=>body.appendChild(r)); sortKey=key; sortDir=dir;
-  table.querySelectorAll('th').forEach(th=>{th.classList.remove('sorted-1','sorted--1');
-    if(th.dataset.key===key) th.classList.add('sorted-'+dir);});
+  rows.forEach(r=>body.appendChild(r)); sortKey=key; sortDir=dir; mark();
 }
+function mark(){table.querySelectorAll('th').forEach(th=>{th.classList.remove('sorted-1','sorted--1');
+  if(th.dataset.key===sortKey) th.classList.add('sorted-'+sortDir);});}
 table.querySelectorAll('th[data-key]').forEach(th=>{th.classList.add('sortable');th.addEventListener('click',()=>{
-  const key=th.dataset.key, dir=(key===sortKey)?-sortDir:parseInt(th.dataset.dir); sortBy(key,dir);});});
+  const key=th.dataset.key;
+  if(key===sortKey){Array.from(body.rows).reverse().forEach(r=>body.appendChild(r));sortDir=-sortDir;mark();}  // exact reversal
+  else sortBy(key,parseInt(th.dataset.dir));});});
 function filter(){
   const obj=document.getElementById('filter-object').value, err=document.getElementById('filter-error').value,
         run=document.getElementById('filter-run').value; let n=0;
