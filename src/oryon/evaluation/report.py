@@ -313,7 +313,7 @@ _CSS = """body{font:13px/1.4 system-ui,sans-serif;margin:16px;color:#1b1b1b}h1{f
 table.data{border-collapse:collapse;margin:6px 0}table.data td,table.data th{border:1px solid #ccd;padding:3px 6px;vertical-align:top}
 table.data th{background:#eef1f6}th.sortable{cursor:pointer;text-decoration:underline dotted}th.sorted-1::after{content:" \\25B2"}
 th.sorted--1::after{content:" \\25BC"}td.num{text-align:right;font-family:ui-monospace,monospace}td.reason{max-width:220px}
-#gallery img{display:block;max-width:400px}.plots{display:flex;flex-wrap:wrap;gap:8px}.plots figure{margin:0}.plots img{width:340px}#controls{margin:8px 0;display:flex;gap:14px;flex-wrap:wrap}
+#gallery img{display:block;max-width:400px}.plots{display:flex;flex-wrap:wrap;gap:8px}.plots figure{margin:0}.plots img{width:310px}#controls{margin:8px 0;display:flex;gap:14px;flex-wrap:wrap}
 .hidden-run{display:none}small{color:#555}"""
 
 _JS = r"""
