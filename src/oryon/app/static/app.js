@@ -2,6 +2,13 @@
 "use strict";
 
 const $ = (id) => document.getElementById(id);
+const SIDES = ["anchor", "query"];
+for (const side of SIDES) {  // the same fields for both views, from one template
+  const fs = $(side);
+  fs.appendChild($("view-fields").content.cloneNode(true));
+  const img = fs.querySelector(".preview");
+  img.id = `${side}-preview`; img.src = `/example/${side}_rgb.png`;
+}
 const viewer = new CloudViewer($("viewer"));
 let layers = {};
 
@@ -107,9 +114,9 @@ $("form").addEventListener("submit", run);
 $("back-to-example").addEventListener("click", () => {
   $("form").reset(); $("overrides").value = "";
   for (const input of document.querySelectorAll("input[type=file]")) input.value = "";
-  for (const side of ["anchor", "query"]) $(`${side}-preview`).src = `/example/${side}_rgb.png`;
+  for (const side of SIDES) $(`${side}-preview`).src = `/example/${side}_rgb.png`;
   loadDefaults();
 });
 $("show-scene").addEventListener("change", (e) => { if (layers.scene) { layers.scene.visible = e.target.checked; viewer.draw(); } });
-previewOnChange("anchor"); previewOnChange("query");
+SIDES.forEach(previewOnChange);
 loadDefaults().then(() => { document.body.dataset.ready = "1"; });
