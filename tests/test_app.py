@@ -50,6 +50,37 @@ def test_uploaded_files_are_read_like_estimate_reads_them():
     assert "oryon-app-" not in str(err.value)  # no temp path in the message
 
 
+def test_app_command_on_a_busy_port_is_an_input_error(capsys):
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        assert main(["app", "--port", str(busy.getsockname()[1])]) == 2
+    assert "cannot listen on 127.0.0.1:" in capsys.readouterr().err
+
+
+def test_malformed_requests_answer_one_line_and_the_server_keeps_serving():
+    """A body that is not JSON, or JSON that is not an object, answers 400 with one line (no traceback);
+    the server then still answers, and serves no file outside its folders."""
+    import urllib.error
+    import urllib.request
+
+    with running_demo_server() as url:
+        for body, status, words in ((b"[1, 2]", 400, "must be a JSON object"), (b"{oops", 400, "not JSON")):
+            req = urllib.request.Request(url + "/api/estimate", data=body, headers={"Content-Type": "application/json"})
+            with pytest.raises(urllib.error.HTTPError) as err:
+                urllib.request.urlopen(req, timeout=30)
+            assert err.value.code == status
+            answer = json.loads(err.value.read())
+            assert words in answer["error"] and "\n" not in answer["error"]
+        with urllib.request.urlopen(url + "/api/defaults", timeout=30) as resp:
+            assert json.loads(resp.read())["prompt"]
+        with pytest.raises(urllib.error.HTTPError) as err:
+            urllib.request.urlopen(url + "/static/..%2Fservice.py", timeout=30)
+        assert err.value.code == 404
+
+
 @pytest.fixture(scope="module")
 def page():
     """(driver, base URL, service) with the demo server and Chromium running; both stopped after."""

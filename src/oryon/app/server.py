@@ -108,20 +108,21 @@ def make_server(host: str = "127.0.0.1", port: int = 7860, service=None, quiet: 
 
 
 def serve(host: str = "127.0.0.1", port: int = 7860, preload: str | None = "lite") -> None:
-    """Serve until Ctrl-C. `preload`: model loaded before the first request (None: on first use)."""
+    """Serve until Ctrl-C. `preload`: model loaded before the first request (None: on first use).
+    The port is taken first, so a busy port fails before the model loads."""
     from oryon.app.service import DemoService
 
     service = DemoService()
-    if preload:
-        from oryon.config import PipelineConfig
-
-        cfg = PipelineConfig()
-        cfg.model = preload
-        service.cache.get(cfg)
     server = make_server(host, port, service)
-    h, p = server.server_address[:2]
-    print(f"oryon app: open http://{h}:{p}/ (Ctrl-C stops)", flush=True)
     try:
+        if preload:
+            from oryon.config import PipelineConfig
+
+            cfg = PipelineConfig()
+            cfg.model = preload
+            service.cache.get(cfg)
+        h, p = server.server_address[:2]
+        print(f"oryon app: open http://{h}:{p}/ (Ctrl-C stops)", flush=True)
         server.serve_forever()
     finally:
         server.server_close()

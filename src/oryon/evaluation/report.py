@@ -266,7 +266,7 @@ def _gallery(runs: list[Run], names: dict[int, str], makers: list[ThumbnailMaker
         attrs = {"pair": str(pid), "obj": str(obj_id)}
         cells = [f"<td>{pid}</td>",
                  f'<td>{_e(names.get(obj_id, f"object {obj_id}"))}<br><small>"{_e(any_rec.get("prompt", ""))}"</small></td>',
-                 f'<td>{f"<img src={chr(34)}{thumb}{chr(34)} alt=masks>" if thumb else "-"}</td>']
+                 "<td>" + (f'<img src="{thumb}" alt="masks">' if thumb else "-") + "</td>"]
         for i, (run, m) in enumerate(zip(runs, makers)):
             rec = run.pairs.get(pid)
             if rec is None:
