@@ -36,7 +36,12 @@ def app_screenshot(out: Path) -> None:
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import WebDriverWait
 
-    with running_demo_server() as url, headless_chromium(WIDTH, 1000) as driver:
+    from oryon.app.service import DemoService
+    from oryon.config import PipelineConfig
+
+    service = DemoService()
+    service.cache.get(PipelineConfig())  # loaded before the first request, as `oryon app` does
+    with running_demo_server(service) as url, headless_chromium(WIDTH, 1000) as driver:
         driver.get(url + "/")
         WebDriverWait(driver, 30).until(lambda d: d.find_element(By.TAG_NAME, "body").get_attribute("data-ready") == "1")
         driver.find_element(By.ID, "run").click()

@@ -285,8 +285,8 @@ def _gallery(runs: list[Run], names: dict[int, str], makers: list[ThumbnailMaker
             cells += [f'<td class="run run-{i} num">{_num(values[k], 1)}</td>' for k, _, _ in cols]
             outcome = rec.get("mask_outcome")
             outcome_text = ", ".join(f"{k}: {v}" for k, v in outcome.items()) if isinstance(outcome, dict) else ""
-            iou = " ".join(f"IoU {v}: {rec[f'iou_{v}']:.2f}" for v in ("anchor", "query")
-                           if isinstance(rec.get(f"iou_{v}"), (int, float)))
+            ious = [rec.get(f"iou_{v}") for v in ("anchor", "query")]
+            iou = f"mask IoU A {ious[0]:.2f} / Q {ious[1]:.2f}" if all(isinstance(v, (int, float)) for v in ious) else ""
             cells.append(f'<td class="run run-{i} reason">{_e(rec.get("reason") or "")}'
                          f'<br><small>{_e(outcome_text)} {_e(iou)}</small></td>')
         data = " ".join(f'data-{k}="{_e(v)}"' for k, v in attrs.items())
