@@ -149,7 +149,10 @@ def cmd_report(a) -> int:
 def cmd_app(a) -> int:
     from oryon.app.server import serve
 
-    serve(a.host, a.port, preload=a.model)
+    try:
+        serve(a.host, a.port, preload=a.model)
+    except KeyboardInterrupt:  # Ctrl-C is how the app is stopped: not an interruption to resume
+        print("oryon app: stopped")
     return 0
 
 
