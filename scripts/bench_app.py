@@ -25,18 +25,21 @@ from oryon.demo import example_dir
 from oryon.pipeline import OryonPipeline, write_outputs
 
 
-def time_estimate(runs: int, prompt: str) -> list[float]:
+def time_estimate(runs: int, prompt: str) -> tuple[list[float], list[float]]:
+    """Seconds per run of the whole estimate path, and of the pipeline call alone within it."""
     d = example_dir()
     pipe = OryonPipeline.from_pretrained("lite")
-    out = []
+    out, pipeline = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(runs + 1):
             t0 = time.perf_counter()
             views = [load_view(d / f"{s}_rgb.png", d / f"{s}_depth.png", d / f"{s}_camera.json", name=s) for s in SIDES]
+            t1 = time.perf_counter()
             result = pipe(*views, prompt)
+            pipeline.append(time.perf_counter() - t1)
             write_outputs(tmp, *views, prompt, result)
             out.append(time.perf_counter() - t0)
-    return out[1:]
+    return out[1:], pipeline[1:]
 
 
 def time_app(runs: int, prompt: str) -> list[float]:
@@ -66,10 +69,11 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=5)
     args = ap.parse_args()
     prompt = json.loads((example_dir() / "example.json").read_text())["prompt"]
-    est = time_estimate(args.runs, prompt)
+    est, pipeline = time_estimate(args.runs, prompt)
     app = time_app(args.runs, prompt)
     m_est, m_app = statistics.median(est), statistics.median(app)
     print(f"oryon estimate without start-up: median {m_est:.2f} s ({', '.join(f'{t:.2f}' for t in est)})")
+    print(f"  of which the pipeline call:    median {statistics.median(pipeline):.2f} s")
     print(f"oryon app request:               median {m_app:.2f} s ({', '.join(f'{t:.2f}' for t in app)})")
     print(f"ratio app / estimate: {m_app / m_est:.2f} (target <= 1.5)")
 
