@@ -25,6 +25,7 @@ from oryon.data.view import View, load_view
 from oryon.demo import example_dir
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject, transform_points
+from oryon.io import read_json
 
 SIDES = ("anchor", "query")
 FILE_KINDS = ("rgb", "depth", "intrinsics")
@@ -225,9 +226,7 @@ class DemoService:
         self._run_lock = threading.Lock()
 
     def example_defaults(self) -> dict:
-        import json
-
-        info = json.loads((example_dir() / "example.json").read_text())
+        info = read_json(example_dir() / "example.json")
         cfg = PipelineConfig()
         return {"prompt": info["prompt"], "object": info.get("object"), "model": cfg.model,
                 "mask_threshold": cfg.mask_threshold, "solver": cfg.registration.solver}
