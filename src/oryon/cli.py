@@ -71,7 +71,9 @@ def cmd_evaluate(a) -> int:
     from oryon.config import apply_overrides
 
     cfg = EvalConfig(method=a.method, prior=a.prior, prompt=a.prompt, limit=a.limit, workers=a.workers)
-    cfg.pipeline.model, cfg.pipeline.registration.solver = a.model, a.solver
+    cfg.pipeline.model = a.model
+    if a.solver is not None:
+        cfg.pipeline.registration.solver = a.solver
     cfg = apply_overrides(cfg, a.overrides)
     summary = evaluate(a.data, a.out, cfg, split=a.split)
     print((Path(a.out) / "table.md").read_text())
@@ -220,7 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", default="oryon", choices=METHODS,
                    help="fpfh: the training-free 3D baseline (FPFH + RANSAC + ICP on the masked clouds)")
     p.add_argument("--prior", default="predicted", choices=PRIORS)
-    p.add_argument("--solver", default="spectral", choices=SOLVERS)
+    p.add_argument("--solver", default=None, choices=SOLVERS, help="default: registration.solver's (ransac)")
     p.add_argument("--prompt", default="full", choices=PROMPTS, help="prompt variant (the paper's prompt ablation)")
     p.add_argument("--model", default="lite", help="preset name or checkpoint path")
     p.add_argument("--limit", type=int, default=None)

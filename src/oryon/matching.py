@@ -77,14 +77,15 @@ class MatchingConfig:
     """Paper defaults for visual matching: mu_t = 0.25 on dist = 0.5 (1 - cos), C = 500, one-way NN A -> Q.
 
     descriptor: "visual" (the paper: network features on the feature grid), "geometric" (FPFH of the masked
-        object cloud) or "fused" (both, at the cloud's points); see `oryon.descriptors`.
+        object cloud; the default, chosen on the validation split, where it beat "fused" and "visual")
+        or "fused" (both, at the cloud's points); see `oryon.descriptors`.
     geometric: settings of the point descriptors and of their matching.
     """
 
     max_dist: float = 0.25
     max_matches: int = 500
     mutual: bool = False
-    descriptor: str = "visual"
+    descriptor: str = "geometric"
     geometric: GeometricConfig = field(default_factory=GeometricConfig)
 
     def __post_init__(self) -> None:

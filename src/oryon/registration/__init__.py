@@ -1,8 +1,9 @@
 """Robust registration of 3D correspondences: T_aq with P_q ~ T_aq P_a (mm).
 
-`register` dispatches to the spectral solver (default; the paper uses PointDSC, whose weights cannot be
-had offline, so we use its training-free spatial-consistency core with SC2-PCR's second-order
-consistency) or to RANSAC + Kabsch (the paper's ablation baseline), then optionally refines with ICP.
+`register` dispatches to RANSAC + Kabsch with an edge-length checker (default, chosen on the validation
+split for shape matches) or to the spectral solver (the paper uses PointDSC, whose weights cannot be had
+offline, so this is its training-free spatial-consistency core with SC2-PCR's second-order consistency),
+then refines with ICP (point-to-plane by default).
 
 With `verify`, the solver proposes several hypotheses and the one most consistent with the observed
 depth of both views wins (`oryon.registration.verify`); the confidence is then that consistency score.
@@ -41,22 +42,23 @@ class RegistrationConfig:
         refined by a short ICP (`verify_icp_iterations` on `verify_icp_points` points per view).
     """
 
-    solver: str = "spectral"
+    solver: str = "ransac"
     inlier_threshold: float = 10.0
-    ransac_iterations: int = 5000
+    ransac_iterations: int = 50000
     ransac_edge_ratio: float = 0.9
     seed: int = 0
     spectral_max_seeds: int = 100
     spectral_k1: int = 30
     spectral_k2: int = 20
     confidence_saturation: int = 50
-    icp: bool = False
+    icp: bool = True
     icp_iterations: int = 30
     icp_max_distance: float = 20.0
     icp_trim_ratio: float = 0.8
+    icp_point_to_plane: bool = True
     spacing_factor: float = 1.5
-    verify: bool = False
-    verify_hypotheses: int = 10
+    verify: bool = True
+    verify_hypotheses: int = 50
     verify_tolerance: float = 10.0
     free_space_weight: float = 1.0
     verify_flips: int = 3
@@ -125,7 +127,7 @@ def register(
         T, score = hypotheses[best], scores[best]
     if cfg.icp:
         T_icp = icp_refine(T, cloud_a, cloud_q, cfg.icp_iterations, cfg.icp_max_distance, cfg.icp_trim_ratio,
-                           seed=cfg.seed)
+                           seed=cfg.seed, point_to_plane=cfg.icp_point_to_plane)
         # ICP can slide two partial views into a wrong overlap: keep it only if the depth agrees more
         score_icp = None if score is None else consistency_score(T_icp, *evidence, cfg.verify_tolerance,
                                                                   cfg.free_space_weight)
