@@ -1,14 +1,18 @@
 """Robust registration of 3D correspondences: T_aq with P_q ~ T_aq P_a (mm).
 
-`register` dispatches to the spectral solver (default; the paper uses PointDSC, whose weights cannot be
-had offline, so we use its training-free spatial-consistency core with SC2-PCR's second-order
-consistency) or to RANSAC + Kabsch (the paper's ablation baseline), then optionally refines with ICP.
+`register` dispatches to RANSAC + Kabsch with an edge-length checker (default, chosen on the validation
+split for shape matches) or to the spectral solver (the paper uses PointDSC, whose weights cannot be had
+offline, so this is its training-free spatial-consistency core with SC2-PCR's second-order consistency),
+then refines with ICP (point-to-plane by default).
 
-Confidence = sqrt(inlier ratio * min(1, #inliers / confidence_saturation)): a pose backed by few
+With `verify`, the solver proposes several hypotheses and the one most consistent with the observed
+depth of both views wins (`oryon.registration.verify`); the confidence is then that consistency score.
+Otherwise confidence = sqrt(inlier ratio * min(1, #inliers / confidence_saturation)): a pose backed by few
 inliers, or by a small share of the matches, is not trusted.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +22,7 @@ from oryon.registration.icp import icp_refine
 from oryon.registration.ransac import ransac_kabsch
 from oryon.registration.result import RegistrationResult, confidence, residuals
 from oryon.registration.spectral import spectral_registration
+from oryon.registration.verify import DepthEvidence, best_verified, consistency_score, flipped_hypotheses
 
 SOLVERS = ("spectral", "ransac")
 
@@ -28,26 +33,55 @@ class RegistrationConfig:
 
     inlier_threshold = 10 mm: about 5% of a 100-300 mm tabletop object, and above the error of a match
     localised to one 192 x 192 feature cell (~2.5-3.5 px, 3-5 mm at 0.5-1 m) plus depth noise.
+    spacing_factor: for matches between sampled 3D points (spacing s mm, `Matches.spacing`), the inlier
+        threshold and verification tolerance are at least spacing_factor x s and the ICP distance twice that.
+    verify: choose among the solver's `verify_hypotheses` best hypotheses by depth consistency
+        (`oryon.registration.verify`): points within `verify_tolerance` mm of the observed surface count
+        for a pose, points in free space against it, with weight `free_space_weight`. The 180-degree flips
+        of the `verify_flips` best hypotheses join the candidates; with `icp`, every candidate is first
+        refined by a short ICP (`verify_icp_iterations` on `verify_icp_points` points per view).
     """
 
-    solver: str = "spectral"
+    solver: str = "ransac"
     inlier_threshold: float = 10.0
-    ransac_iterations: int = 5000
+    ransac_iterations: int = 50000
+    ransac_edge_ratio: float = 0.9
     seed: int = 0
     spectral_max_seeds: int = 100
     spectral_k1: int = 30
     spectral_k2: int = 20
     confidence_saturation: int = 50
-    icp: bool = False
+    icp: bool = True
     icp_iterations: int = 30
     icp_max_distance: float = 20.0
     icp_trim_ratio: float = 0.8
+    icp_point_to_plane: bool = True
+    spacing_factor: float = 1.5
+    verify: bool = True
+    verify_hypotheses: int = 50
+    verify_tolerance: float = 10.0
+    free_space_weight: float = 1.0
+    verify_flips: int = 3
+    verify_icp_iterations: int = 10
+    verify_icp_points: int = 500
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
             raise OryonInputError(f"unknown registration solver {self.solver!r}, choose one of {SOLVERS}")
         if self.inlier_threshold <= 0:
             raise OryonInputError(f"inlier threshold must be positive, got {self.inlier_threshold}")
+        if self.verify_hypotheses < 1 or self.verify_tolerance <= 0:
+            raise OryonInputError("registration.verify_hypotheses must be >= 1 and verify_tolerance positive")
+
+
+def for_spacing(cfg: RegistrationConfig, spacing: float | None) -> RegistrationConfig:
+    """`cfg` with tolerances no tighter than the sampling step of the matched points (see spacing_factor)."""
+    if spacing is None:
+        return cfg
+    tol = cfg.spacing_factor * spacing
+    return dataclasses.replace(cfg, inlier_threshold=max(cfg.inlier_threshold, tol),
+                               verify_tolerance=max(cfg.verify_tolerance, tol),
+                               icp_max_distance=max(cfg.icp_max_distance, 2 * tol))
 
 
 def register(
@@ -56,31 +90,56 @@ def register(
     cfg: RegistrationConfig | None = None,
     cloud_a: np.ndarray | None = None,
     cloud_q: np.ndarray | None = None,
+    evidence: tuple[DepthEvidence, DepthEvidence] | None = None,
 ) -> RegistrationResult:
     """Estimate T_aq from (M, 3) correspondences P_a -> P_q in mm.
 
     cloud_a, cloud_q: (N, 3) / (K, 3) masked object clouds of both views, needed when cfg.icp is on.
+    evidence: the anchor's and the query's depth evidence, needed when cfg.verify is on.
     Failures (too few or inconsistent correspondences) come back as results with T = None and a reason.
     """
     cfg = cfg or RegistrationConfig()
     if cfg.icp and (cloud_a is None or cloud_q is None):
         raise OryonInputError("ICP refinement needs the object point clouds of both views")
+    if cfg.verify and evidence is None:
+        raise OryonInputError("pose verification needs the depth evidence of both views")
+    count = cfg.verify_hypotheses if cfg.verify else 1
     if cfg.solver == "ransac":
         result = ransac_kabsch(P_a, P_q, cfg.inlier_threshold, cfg.ransac_iterations, cfg.seed,
-                               saturation=cfg.confidence_saturation)
+                               saturation=cfg.confidence_saturation, num_hypotheses=count,
+                               edge_ratio=cfg.ransac_edge_ratio)
     else:
         result = spectral_registration(P_a, P_q, cfg.inlier_threshold, max_seeds=cfg.spectral_max_seeds,
                                        k1=cfg.spectral_k1, k2=cfg.spectral_k2,
-                                       saturation=cfg.confidence_saturation)
-    if not (cfg.icp and result.success):
+                                       saturation=cfg.confidence_saturation, num_hypotheses=count)
+    if not result.success or not (cfg.icp or cfg.verify):
         return result
-    T = icp_refine(result.T, cloud_a, cloud_q, cfg.icp_iterations, cfg.icp_max_distance, cfg.icp_trim_ratio,
-                   seed=cfg.seed)
+    T, score = result.T, None
+    if cfg.verify:
+        anchor, query = evidence
+        hypotheses = result.hypotheses if result.hypotheses is not None else result.T[None]
+        hypotheses = np.concatenate([hypotheses, flipped_hypotheses(hypotheses[: cfg.verify_flips], anchor.points)])
+        if cfg.icp:
+            src, dst = anchor.points[: cfg.verify_icp_points], query.points[: cfg.verify_icp_points]
+            hypotheses = np.stack([icp_refine(T, src, dst, cfg.verify_icp_iterations, cfg.icp_max_distance,
+                                              cfg.icp_trim_ratio, seed=cfg.seed) for T in hypotheses])
+        best, scores = best_verified(hypotheses, anchor, query, cfg.verify_tolerance, cfg.free_space_weight)
+        T, score = hypotheses[best], scores[best]
+    if cfg.icp:
+        T_icp = icp_refine(T, cloud_a, cloud_q, cfg.icp_iterations, cfg.icp_max_distance, cfg.icp_trim_ratio,
+                           seed=cfg.seed, point_to_plane=cfg.icp_point_to_plane)
+        # ICP can slide two partial views into a wrong overlap: keep it only if the depth agrees more
+        score_icp = None if score is None else consistency_score(T_icp, *evidence, cfg.verify_tolerance,
+                                                                  cfg.free_space_weight)
+        if score is None or score_icp >= score:
+            T, score = T_icp, score_icp
     inliers = residuals(T, np.asarray(P_a, dtype=np.float64), np.asarray(P_q, dtype=np.float64)) < cfg.inlier_threshold
-    return RegistrationResult(T, inliers, confidence(inliers, cfg.confidence_saturation), None)
+    conf = confidence(inliers, cfg.confidence_saturation) if score is None else float(np.clip(score, 0.0, 1.0))
+    return RegistrationResult(T, inliers, conf, None)
 
 
 __all__ = [
+    "DepthEvidence",
     "RegistrationConfig",
     "RegistrationResult",
     "register",
