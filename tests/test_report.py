@@ -24,7 +24,8 @@ CFG = SynthConfig(width=320, height=240, views_per_scene=2, objects_per_scene=(3
 @pytest.fixture(scope="module")
 def runs(catalog_models, tmp_path_factory):
     """Two evaluate runs (GT correspondences, SIFT with oracle masks) over the same 4 pairs; the SIFT
-    run's pair JSONs get a `mask_outcome` field as the mask-diagnosis branch writes it."""
+    run's pair JSONs get varied `mask_outcome`s (oracle masks are all hits), the GT-corr run's lose
+    theirs, like a run made before the mask diagnosis."""
     root = tmp_path_factory.mktemp("report")
     synth.synthesize(root / "data", "train", 4, seed=3, config=CFG, progress=False, models_from=catalog_models)
     out = []
@@ -36,6 +37,10 @@ def runs(catalog_models, tmp_path_factory):
     for path, outcome in zip(sorted((out[1] / "pairs").glob("*.json")), outcomes):
         record = json.loads(path.read_text())
         record["mask_outcome"] = {"anchor": "hit", "query": outcome}
+        path.write_text(json.dumps(record))
+    for path in (out[0] / "pairs").glob("*.json"):
+        record = json.loads(path.read_text())
+        assert record.pop("mask_outcome") == {"anchor": "hit", "query": "hit"}
         path.write_text(json.dumps(record))
     return out
 
