@@ -20,7 +20,8 @@ from oryon.config import PipelineConfig
 from oryon.demo import load_example
 from oryon.matching import match_features
 from oryon.model import create_model
-from oryon.pipeline import resize_mask, solve_pose
+from oryon.data.images import resize_mask
+from oryon.pipeline import solve_pose
 
 
 def timed(fn, repeats):

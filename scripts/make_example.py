@@ -11,7 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from oryon.data.bop import BopDataset, write_depth, write_image_atomic, write_json_atomic, write_mask
+from oryon.data.bop import BopDataset
+from oryon.data.images import write_depth, write_image_atomic, write_mask
+from oryon.io import write_json_atomic
 from oryon.data.pairs import load_pairs, pairs_path
 
 OUT = Path(__file__).resolve().parents[1] / "src" / "oryon" / "assets" / "example"

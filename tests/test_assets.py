@@ -9,7 +9,8 @@ from oryon.data import assets
 from oryon.data.assets import (AssetConfig, colour_name, describe, dominant_colours, find_symmetries, import_catalogs,
                                import_user_mesh, load_catalog_parts, split_objects, tabletop_entries)
 from oryon.data.bop import BopDataset, read_models_info
-from oryon.data.prompts import PROMPT_VARIANTS, apply_templates, clip_templates, prompt_variant, substitute_synonym
+from oryon.data.prompts import PROMPT_VARIANTS, prompt_variant, substitute_synonym
+from oryon.model.templates import apply_templates, clip_templates
 from oryon.errors import OryonInputError
 
 needs_catalogs = pytest.mark.skipif(not any(assets.CATALOG_DIR.glob("*.sh3f")),

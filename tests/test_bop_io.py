@@ -5,7 +5,8 @@ import cv2
 import numpy as np
 import pytest
 
-from oryon.data import bop
+from oryon.data import bop, images
+from oryon.io import read_json
 from oryon.errors import OryonInputError
 
 # A 40 mm cube as an ASCII PLY, as BOP ships models (mm, origin at the box centre).
@@ -104,8 +105,8 @@ def test_writer_round_trip(tmp_path):
     bop.write_scene_camera(sd, {2: {"cam_K": K, "depth_scale": 0.1}})
     bop.write_scene_gt(sd, {2: [{"obj_id": 5, "T_m2c": T}]})
     depth = np.random.default_rng(0).uniform(300, 1500, (48, 64)).astype(np.float32)
-    bop.write_depth(bop.image_path(sd, "depth", 2), depth, 0.1)
-    back = bop.read_depth(bop.image_path(sd, "depth", 2), 0.1)
+    images.write_depth(bop.image_path(sd, "depth", 2), depth, 0.1)
+    back = images.read_depth(bop.image_path(sd, "depth", 2), 0.1)
     assert np.abs(back - depth).max() <= 0.05 + 1e-4
     assert np.allclose(bop.read_scene_gt(sd)[2][0]["T_m2c"], T)
     assert np.allclose(bop.read_scene_camera(sd)[2]["cam_K"], K)
@@ -131,6 +132,6 @@ def test_malformed_inputs(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
     with pytest.raises(OryonInputError, match="malformed JSON"):
-        bop.read_json(bad)
+        read_json(bad)
     with pytest.raises(OryonInputError, match="cam_K"):
         bop.parse_scene_camera({"depth_scale": 1.0})

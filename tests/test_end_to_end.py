@@ -8,7 +8,8 @@ import pytest
 from oryon.cli import main
 from conftest import requires_catalogs
 from oryon.data import synth
-from oryon.data.bop import BopDataset, image_path, write_json_atomic
+from oryon.data.bop import BopDataset, image_path
+from oryon.io import write_json_atomic
 from oryon.data.pairs import load_pairs, pairs_path
 from oryon.data.scenes import SynthConfig
 from oryon.demo import load_example, pose_error

@@ -79,8 +79,8 @@ def cmd_evaluate(a) -> int:
 
 
 def cmd_table(a) -> int:
-    from oryon.data.bop import read_json
     from oryon.evaluation.tables import results_table
+    from oryon.io import read_json
 
     rows = [read_json(Path(d) / "summary.json") for d in a.runs]
     text = results_table(rows)
@@ -99,8 +99,8 @@ def _model_for_picture(mesh_path, pose_path):
     import numpy as np
     import trimesh
 
-    from oryon.data.bop import read_json
     from oryon.geometry import make_T
+    from oryon.io import read_json
 
     if not Path(mesh_path).is_file():
         raise OryonInputError(f"model mesh not found: {mesh_path}")

@@ -24,7 +24,7 @@ def example_dir() -> Path:
 
 def load_example():
     """The bundled pair: (anchor View, query View, info dict with 'prompt', 'T_aq_gt', 'masks_gt', ...)."""
-    from oryon.data.bop import read_mask
+    from oryon.data.images import read_mask
 
     d = example_dir()
     info = json.loads((d / "example.json").read_text())

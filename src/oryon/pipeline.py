@@ -18,9 +18,11 @@ import numpy as np
 import torch
 
 from oryon.config import PipelineConfig, apply_overrides
+from oryon.data.images import resize_mask, write_mask
 from oryon.data.view import View
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject
+from oryon.io import write_json_atomic
 from oryon.matching import Matches, lift_matches, match_features
 from oryon.registration import RegistrationResult, register
 
@@ -68,12 +70,6 @@ class PoseResult:
         return (f"T_aq translation [{t[0]:.1f}, {t[1]:.1f}, {t[2]:.1f}] mm, {int(np.sum(self.inliers))}/"
                 f"{len(self.matches)} inlier matches, confidence {self.confidence:.2f}, "
                 f"{sum(self.timings.values()):.2f} s")
-
-
-def resize_mask(mask: np.ndarray, size_hw: tuple[int, int]) -> np.ndarray:
-    """Resize a bool mask to (h, w): a cell is on when at least half of it is covered."""
-    m = cv2.resize(mask.astype(np.float32), (size_hw[1], size_hw[0]), interpolation=cv2.INTER_AREA)
-    return m >= 0.5
 
 
 def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
@@ -202,7 +198,6 @@ def write_outputs(out_dir: str | Path, anchor: View, query: View, prompt: str, r
         T_aq @ T_m2c_anchor (as in the paper's figures).
     """
     from oryon import visualization as viz
-    from oryon.data.bop import write_json_atomic, write_mask
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -29,10 +29,10 @@ import numpy as np
 import trimesh
 from PIL import Image
 
-from oryon.data.bop import compute_model_info, model_path, read_json, write_json_atomic, write_models_info
+from oryon.data.bop import compute_model_info, model_path, write_models_info
 from oryon.errors import OryonInputError
 from oryon.geometry import axis_angle_to_R, make_T
-from oryon.io import write_bytes_atomic
+from oryon.io import read_json, write_bytes_atomic, write_json_atomic
 
 CATALOG_DIR = Path("/usr/share/sweethome3d/furniture")
 # Sweet Home 3D (x right, y up, z front) -> BOP (x right, y back, z up): +90 deg about x

@@ -15,13 +15,13 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
-import cv2
 import numpy as np
 
+from oryon.data.images import read_depth, read_mask, read_rgb
 from oryon.data.view import View
 from oryon.errors import OryonInputError
 from oryon.geometry import make_T
-from oryon.io import atomic_write, read_json, write_json_atomic  # noqa: F401 (re-exported)
+from oryon.io import read_json, write_json_atomic
 
 IMAGE_KINDS = ("rgb", "gray", "depth", "mask", "mask_visib")
 
@@ -29,62 +29,6 @@ IMAGE_KINDS = ("rgb", "gray", "depth", "mask", "mask_visib")
 # ---------------------------------------------------------------- JSON
 def _keys_to_int(d: dict) -> dict:
     return {int(k): v for k, v in d.items()}
-
-
-# ---------------------------------------------------------------- images
-def write_image_atomic(path: str | Path, image: np.ndarray) -> None:
-    """Write a PNG/JPG; RGB (H, W, 3) uint8 is converted to OpenCV's BGR order."""
-    path = Path(path)
-    if image.ndim == 3:
-        image = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
-
-    def write(tmp):
-        if not cv2.imwrite(tmp, image):
-            raise OSError(f"could not write {path}")
-    atomic_write(path, write)
-
-
-def read_rgb(path: str | Path) -> np.ndarray:
-    """(H, W, 3) uint8 RGB; gray images are repeated to three channels."""
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise OryonInputError(f"cannot read image: {path}")
-    if img.dtype == np.uint16:
-        img = (img / 257).astype(np.uint8)
-    if img.ndim == 2:
-        return np.repeat(img[:, :, None], 3, axis=2)
-    if img.shape[2] == 4:
-        img = img[:, :, :3]
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-
-
-def read_depth(path: str | Path, depth_scale: float = 1.0) -> np.ndarray:
-    """(H, W) float32 depth in mm from a uint16 PNG (value x depth_scale = mm); 0 = missing."""
-    d = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if d is None:
-        raise OryonInputError(f"cannot read depth image: {path}")
-    if d.ndim != 2:
-        raise OryonInputError(f"depth image must be single-channel, got shape {d.shape}: {path}")
-    if d.dtype.kind == "f":
-        raise OryonInputError(f"depth image is floating point: store it as a uint16 PNG with a depth scale: {path}")
-    return d.astype(np.float32) * float(depth_scale)
-
-
-def write_depth(path: str | Path, depth_mm: np.ndarray, depth_scale: float = 0.1) -> None:
-    """Store depth (mm) as uint16 PNG with value = depth / depth_scale (0.1 -> 0.1 mm steps, max 6.5 m)."""
-    q = np.round(np.nan_to_num(depth_mm, nan=0.0) / depth_scale)
-    write_image_atomic(path, np.clip(q, 0, 65535).astype(np.uint16))
-
-
-def read_mask(path: str | Path) -> np.ndarray:
-    m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if m is None:
-        raise OryonInputError(f"cannot read mask: {path}")
-    return m > 127
-
-
-def write_mask(path: str | Path, mask: np.ndarray) -> None:
-    write_image_atomic(path, mask.astype(np.uint8) * 255)
 
 
 # ---------------------------------------------------------------- scene JSONs

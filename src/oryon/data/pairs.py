@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from oryon.data.bop import BopDataset, read_json, write_json_atomic
+from oryon.data.bop import BopDataset
 from oryon.errors import OryonInputError
+from oryon.io import read_json, write_json_atomic
 from oryon.geometry import backproject, backproject_pixels, project, relative_pose, transform_points
 
 

@@ -7,27 +7,81 @@ is shifted by half a pixel when the camera is built (checked by tests/test_rende
 """
 from __future__ import annotations
 
+import importlib.util
 import os
+import weakref
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from functools import lru_cache
+from types import SimpleNamespace
+from typing import TYPE_CHECKING
 
-os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+import numpy as np
+import trimesh
 
-from dataclasses import dataclass, field  # noqa: E402
-import weakref  # noqa: E402
+from oryon.errors import OryonInputError
+from oryon.geometry import check_K
 
-import numpy as np  # noqa: E402
+if TYPE_CHECKING:
+    import pyrender
 
-if not hasattr(np, "infty"):  # numpy 2 removed the alias pyrender still uses
-    np.infty = np.inf
 
-# torchvision (through triton) segfaults when first imported after an OSMesa context exists.
-import torchvision.ops  # noqa: E402, F401
+@contextmanager
+def opengl_platform():
+    """PYOPENGL_PLATFORM = osmesa (or the caller's own choice, e.g. ``egl``) while PyOpenGL and pyrender
+    read it (at import and when a context is made), restored afterwards: the host process keeps its
+    environment."""
+    before = os.environ.get("PYOPENGL_PLATFORM")
+    os.environ["PYOPENGL_PLATFORM"] = before or "osmesa"
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("PYOPENGL_PLATFORM", None)
 
-import pyrender  # noqa: E402
-from pyrender.shader_program import ShaderProgramCache  # noqa: E402
-import trimesh  # noqa: E402
 
-from oryon.errors import OryonInputError  # noqa: E402
-from oryon.geometry import check_K  # noqa: E402
+@lru_cache(maxsize=1)
+def _gl() -> SimpleNamespace:
+    """pyrender, imported on first use, and our two adaptations of it."""
+    if importlib.util.find_spec("pyrender") is None:
+        raise OryonInputError("rendering needs pyrender: pip install 'oryon[synth]' and then "
+                              "pip install --no-deps pyrender==0.1.45 (see scripts/setup.sh)")
+    # torchvision (through triton) segfaults when first imported after an OSMesa context exists.
+    if importlib.util.find_spec("torchvision") is not None:
+        import torchvision.ops  # noqa: F401
+    with opengl_platform():
+        import pyrender
+        from pyrender.shader_program import ShaderProgramCache
+
+    class ProgramCache(ShaderProgramCache):
+        """pyrender keys compiled shaders by the current GL context object; OSMesa hands out a new,
+        unequal pointer object on every query, so every draw call recompiled its shaders (~1 ms each).
+        One cache per renderer (= per context) needs no context in the key."""
+
+        def __init__(self):
+            super().__init__()
+            self._by_key = {}
+
+        def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
+            key = (vertex_shader, fragment_shader, geometry_shader, tuple(sorted((defines or {}).items())))
+            if key not in self._by_key:
+                self._by_key[key] = super().get_program(vertex_shader, fragment_shader, geometry_shader, defines)
+            return self._by_key[key]
+
+        def clear(self):
+            super().clear()
+            self._by_key = {}
+
+    class Mesh(pyrender.Mesh):
+        """pyrender.Mesh whose bounds do not use ``np.infty`` (gone in numpy 2), so numpy stays unpatched."""
+
+        @property
+        def bounds(self) -> np.ndarray:
+            b = np.array([p.bounds for p in self.primitives])  # (P, 2, 3)
+            return np.stack([b[:, 0].min(0), b[:, 1].max(0)])
+
+    return SimpleNamespace(pyrender=pyrender, ProgramCache=ProgramCache, Mesh=Mesh)
+
 
 # OpenCV camera (y down, +Z forward) -> OpenGL camera (y up, -Z forward)
 _CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
@@ -65,6 +119,7 @@ class Light:
 
     def to_pyrender(self):
         color, i = np.asarray(self.color, dtype=np.float64), float(self.intensity)
+        pyrender = _gl().pyrender
         if self.kind == "directional":
             return pyrender.DirectionalLight(color=color, intensity=i)
         if self.kind == "point":
@@ -78,7 +133,7 @@ class Light:
 def intrinsics_camera(K: np.ndarray) -> pyrender.IntrinsicsCamera:
     """pyrender camera for OpenCV intrinsics (pixel centres at integers)."""
     K = check_K(K)
-    return pyrender.IntrinsicsCamera(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2] + 0.5, cy=K[1, 2] + 0.5,
+    return _gl().pyrender.IntrinsicsCamera(fx=K[0, 0], fy=K[1, 1], cx=K[0, 2] + 0.5, cy=K[1, 2] + 0.5,
                                      znear=ZNEAR_MM, zfar=ZFAR_MM)
 
 
@@ -90,14 +145,14 @@ def _check_size(width: int, height: int) -> tuple[int, int]:
 
 def to_render_mesh(mesh) -> pyrender.Mesh:
     """trimesh.Trimesh / trimesh.Scene (textured, vertex-coloured or plain) -> pyrender.Mesh."""
-    if isinstance(mesh, pyrender.Mesh):
+    gl = _gl()
+    if isinstance(mesh, gl.pyrender.Mesh):
         return mesh
     if isinstance(mesh, trimesh.Scene):
         parts = mesh.dump(concatenate=False)
-        prims = [p for part in parts for p in pyrender.Mesh.from_trimesh(part, smooth=False).primitives]
-        return pyrender.Mesh(primitives=prims)
+        return gl.Mesh(primitives=[p for part in parts for p in gl.pyrender.Mesh.from_trimesh(part, smooth=False).primitives])
     if isinstance(mesh, trimesh.Trimesh):
-        return pyrender.Mesh.from_trimesh(mesh, smooth=False)
+        return gl.Mesh(primitives=gl.pyrender.Mesh.from_trimesh(mesh, smooth=False).primitives)
     raise OryonInputError(f"cannot render a {type(mesh).__name__}")
 
 
@@ -107,27 +162,9 @@ def _depth_mesh(mesh) -> pyrender.Mesh:
         mesh = mesh.dump(concatenate=True)
     if not isinstance(mesh, trimesh.Trimesh):
         raise OryonInputError(f"cannot render the depth of a {type(mesh).__name__}")
-    return pyrender.Mesh.from_trimesh(trimesh.Trimesh(mesh.vertices, mesh.faces, process=False), smooth=False)
-
-
-class _ProgramCache(ShaderProgramCache):
-    """pyrender keys compiled shaders by the current GL context object; OSMesa hands out a new, unequal
-    pointer object on every query, so every draw call recompiled its shaders (~1 ms each). One cache per
-    renderer (= per context) needs no context in the key."""
-
-    def __init__(self):
-        super().__init__()
-        self._by_key = {}
-
-    def get_program(self, vertex_shader, fragment_shader, geometry_shader=None, defines=None):
-        key = (vertex_shader, fragment_shader, geometry_shader, tuple(sorted((defines or {}).items())))
-        if key not in self._by_key:
-            self._by_key[key] = super().get_program(vertex_shader, fragment_shader, geometry_shader, defines)
-        return self._by_key[key]
-
-    def clear(self):
-        super().clear()
-        self._by_key = {}
+    gl = _gl()
+    plain = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    return gl.Mesh(primitives=gl.pyrender.Mesh.from_trimesh(plain, smooth=False).primitives)
 
 
 class Renderer:
@@ -149,14 +186,15 @@ class Renderer:
         attr = "_rd" if depth_only else "_r"
         r = getattr(self, attr)
         if r is None:
-            r = pyrender.OffscreenRenderer(width, height)
-            r._renderer._program_cache = _ProgramCache()
+            gl = _gl()
+            r = gl.pyrender.OffscreenRenderer(width, height)
+            r._renderer._program_cache = gl.ProgramCache()
             setattr(self, attr, r)
         r.viewport_width, r.viewport_height = width, height
         return r
 
     def _cached(self, cache: weakref.WeakKeyDictionary, mesh, convert) -> pyrender.Mesh:
-        if isinstance(mesh, pyrender.Mesh):
+        if isinstance(mesh, _gl().pyrender.Mesh):
             return mesh
         try:
             if mesh not in cache:
@@ -180,6 +218,7 @@ class Renderer:
         """
         width, height = _check_size(width, height)
         amb = np.broadcast_to(np.asarray(ambient, dtype=np.float64), (3,))
+        pyrender = _gl().pyrender
         scene = pyrender.Scene(bg_color=np.r_[np.asarray(bg_color, dtype=np.float64), 1.0], ambient_light=amb)
         for mesh, T in objects:
             scene.add(self._cached(self._meshes, mesh, to_render_mesh), pose=np.asarray(T, dtype=np.float64))
@@ -193,23 +232,27 @@ class Renderer:
                 flags |= pyrender.RenderFlags.SHADOWS_DIRECTIONAL
             if "spot" in kinds:
                 flags |= pyrender.RenderFlags.SHADOWS_SPOT
-        rgb, depth = self._renderer(width, height).render(scene, flags=flags)
+        with opengl_platform():  # pyrender makes a new context when the size changes
+            rgb, depth = self._renderer(width, height).render(scene, flags=flags)
         return np.ascontiguousarray(rgb[:, :, :3]), depth.astype(np.float32)
 
     def render_depth(self, mesh, T_m2c: np.ndarray, K: np.ndarray, width: int, height: int) -> np.ndarray:
         """(H, W) float32 depth in mm of one mesh at pose T_m2c, 0 = background."""
         width, height = _check_size(width, height)
+        pyrender = _gl().pyrender
         scene = pyrender.Scene()
         scene.add(self._cached(self._depth_meshes, mesh, _depth_mesh), pose=np.asarray(T_m2c, dtype=np.float64))
         scene.add(intrinsics_camera(K), pose=_CV_TO_GL)
-        depth = self._renderer(width, height, depth_only=True).render(scene, flags=pyrender.RenderFlags.DEPTH_ONLY)
+        with opengl_platform():
+            depth = self._renderer(width, height, depth_only=True).render(scene, flags=pyrender.RenderFlags.DEPTH_ONLY)
         return depth.astype(np.float32)
 
     def close(self) -> None:
         for attr in ("_r", "_rd"):
             r = getattr(self, attr)
             if r is not None:
-                r.delete()
+                with opengl_platform():
+                    r.delete()
                 setattr(self, attr, None)
 
 

@@ -22,10 +22,12 @@ import numpy as np
 
 from oryon.data import bop
 from oryon.data.assets import AssetConfig, cached_catalog_models, copy_models, load_render_model
+from oryon.data.images import write_depth, write_image_atomic, write_mask
 from oryon.data.pairs import load_pairs, pair_summary, pairs_path, sample_pairs, save_pairs
 from oryon.data.rendering import Renderer
 from oryon.data.scenes import SynthConfig, render_scene, sample_scene, scene_object_ids
 from oryon.errors import OryonInputError
+from oryon.io import read_json, write_json_atomic
 
 SPLITS = ("train", "test")
 DEPTH_SCALE = 0.1  # mm per depth PNG unit
@@ -40,7 +42,7 @@ def prepare_models(out_dir: str | Path, asset_config: AssetConfig = AssetConfig(
     src = cached_catalog_models(asset_config, progress=progress)
     dst = Path(out_dir) / "models"
     stamp = dst / "import.json"
-    if not (stamp.is_file() and bop.read_json(stamp) == bop.read_json(src / "import.json")):
+    if not (stamp.is_file() and read_json(stamp) == read_json(src / "import.json")):
         copy_models(src, dst)
     return dst
 
@@ -65,17 +67,17 @@ def write_scene(scene_path: Path, views, meta: dict, rgb_ext: str = "png") -> No
     """Write one rendered scene in BOP layout into `scene_path` (a temp folder)."""
     cams, gts, infos = {}, {}, {}
     for im, v in enumerate(views):
-        bop.write_image_atomic(bop.image_path(scene_path, "rgb", im, ext=rgb_ext), v.rgb)
-        bop.write_depth(bop.image_path(scene_path, "depth", im), v.depth, DEPTH_SCALE)
+        write_image_atomic(bop.image_path(scene_path, "rgb", im, ext=rgb_ext), v.rgb)
+        write_depth(bop.image_path(scene_path, "depth", im), v.depth, DEPTH_SCALE)
         for g, (m, mv) in enumerate(zip(v.masks, v.masks_visib)):
-            bop.write_mask(bop.image_path(scene_path, "mask", im, g), m)
-            bop.write_mask(bop.image_path(scene_path, "mask_visib", im, g), mv)
+            write_mask(bop.image_path(scene_path, "mask", im, g), m)
+            write_mask(bop.image_path(scene_path, "mask_visib", im, g), mv)
         cams[im] = {"cam_K": v.K, "depth_scale": DEPTH_SCALE, "T_w2c": v.T_w2c}
         gts[im] = v.gts
         infos[im] = [bop.gt_info_entry(m, mv, v.depth) for m, mv in zip(v.masks, v.masks_visib)]
     bop.write_scene_camera(scene_path, cams)
     bop.write_scene_gt_info(scene_path, infos)
-    bop.write_json_atomic(scene_path / "scene_meta.json", meta)
+    write_json_atomic(scene_path / "scene_meta.json", meta)
     bop.write_scene_gt(scene_path, gts)  # last: BopDataset lists scenes by their scene_gt.json
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from oryon.data.images import read_depth, read_rgb
 from oryon.errors import OryonInputError
 from oryon.geometry import check_K, make_K
 
@@ -117,8 +118,6 @@ def load_view(rgb_path: str | Path, depth_path: str | Path, intrinsics_path: str
               depth_scale: float | None = None, name: str = "view") -> View:
     """Load and validate a user's RGB-D view. Depth scale (PNG value -> mm) comes from the argument,
     else from the intrinsics file, else 1.0 (depth PNG in mm)."""
-    from oryon.data.bop import read_depth, read_rgb
-
     for p, what in ((rgb_path, "RGB image"), (depth_path, "depth image")):
         if not Path(p).is_file():
             raise OryonInputError(f"{name}: {what} not found: {p}")

@@ -16,8 +16,9 @@ import numpy as np
 from tqdm import tqdm
 
 from oryon.config import PipelineConfig
-from oryon.data.bop import BopDataset, read_json, write_json_atomic
+from oryon.data.bop import BopDataset
 from oryon.errors import OryonInputError
+from oryon.io import read_json, write_json_atomic
 
 METHODS = ("oryon", "sift", "xfeat", "gt-corr")
 PRIORS = ("predicted", "oracle")

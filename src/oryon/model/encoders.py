@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from oryon.errors import OryonInputError
+from oryon.model.templates import apply_templates, clip_templates
+from oryon.model.weight_files import load_state_dict_file
 
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
@@ -37,8 +38,6 @@ def expand_prompt(prompt: str, num_templates: int = 80) -> list[str]:
     """The first ``num_templates`` template sentences of one prompt."""
     if not isinstance(prompt, str) or not prompt.strip():
         raise OryonInputError("prompt must be a non-empty string")
-    from oryon.data.prompts import apply_templates, clip_templates
-
     templates = clip_templates()
     if not 1 <= num_templates <= len(templates):
         raise OryonInputError(f"num_templates must be in 1..{len(templates)}, got {num_templates}")
@@ -118,30 +117,6 @@ def _prepare(images: Tensor, size: int, mean, std) -> Tensor:
     m = torch.tensor(mean, device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
     s = torch.tensor(std, device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
     return (x - m) / s
-
-
-def load_state_dict_file(path: str | Path) -> dict[str, Tensor]:
-    """Tensors of a weight file: safetensors, or a torch file read with ``weights_only=True``.
-
-    A top-level ``state_dict`` / ``model`` entry (Lightning / detectron2 checkpoints) is unwrapped.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise OryonInputError(f"weight file not found: {path}")
-    if path.suffix == ".safetensors":
-        from safetensors.torch import load_file
-
-        return load_file(str(path))
-    try:
-        obj = torch.load(str(path), map_location="cpu", weights_only=True)
-    except Exception as e:  # pickled objects other than tensors are refused on purpose
-        raise OryonInputError(f"cannot read {path} as plain tensors (weights_only): {e}") from None
-    for key in ("state_dict", "model"):
-        if isinstance(obj, dict) and isinstance(obj.get(key), dict):
-            obj = obj[key]
-    if not isinstance(obj, dict):
-        raise OryonInputError(f"{path} does not hold a state dict")
-    return {k: v for k, v in obj.items() if torch.is_tensor(v)}
 
 
 class _Frozen(nn.Module):

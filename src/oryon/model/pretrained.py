@@ -30,7 +30,7 @@ from pathlib import Path
 from torch import Tensor, nn
 
 from oryon.errors import OryonInputError
-from oryon.model.encoders import load_state_dict_file
+from oryon.model.weight_files import load_state_dict_file
 
 CATSEG_PREFIX = "sem_seg_head.predictor."
 _CATSEG_RULES = [

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import re
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -17,10 +16,10 @@ from torch.utils.data import Dataset
 from tqdm import tqdm
 
 from oryon.data.bop import BopDataset
+from oryon.data.images import resize_mask
 from oryon.data.pairs import Pair, gt_correspondences
 from oryon.io import atomic_write
 from oryon.model.oryon import pixels_to_grid
-from oryon.pipeline import resize_mask
 from oryon.training.cache import FeatureCache
 from oryon.training.module import AugmentConfig, augment_sample
 

@@ -14,9 +14,10 @@ from pathlib import Path
 
 import torch
 
-from oryon.data.bop import BopDataset, write_json_atomic
+from oryon.data.bop import BopDataset
 from oryon.data.pairs import load_pairs, pairs_path
 from oryon.errors import OryonInputError
+from oryon.io import write_json_atomic
 from oryon.model.losses import LossConfig
 from oryon.training.module import AugmentConfig, OptimConfig
 
