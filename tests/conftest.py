@@ -1,7 +1,13 @@
 """Shared fixtures: a few real Sweet Home 3D models imported once per test session."""
-import pytest
+import os
 
-from oryon.data import assets
+# The test session is a host application: like the `oryon` command (oryon.cli.main), it turns off
+# OpenMP's busy-waiting, which slows small torch ops on a loaded 2-core CPU by up to 40x.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import pytest  # noqa: E402
+
+from oryon.data import assets  # noqa: E402
 from oryon.data.assets import AssetConfig, import_catalogs
 
 requires_catalogs = pytest.mark.skipif(not any(assets.CATALOG_DIR.glob("*.sh3f")),

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
+import os
 import sys
 from pathlib import Path
 
@@ -233,7 +235,20 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _process_environment() -> None:
+    """Settings for the `oryon` process only (a library import changes nothing): with OpenMP's default
+    busy-waiting, small torch ops crawl on a loaded 2-core CPU (measured 40x). Set before torch loads;
+    a value the user exported wins."""
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    if not logging.getLogger("oryon").handlers:  # library modules log; the command shows INFO and up
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("oryon: %(message)s"))
+        logging.getLogger("oryon").addHandler(handler)
+        logging.getLogger("oryon").setLevel(logging.INFO)
+
+
 def main(argv: list[str] | None = None) -> int:
+    _process_environment()
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

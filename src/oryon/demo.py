@@ -63,8 +63,7 @@ def run_demo(out_dir: str | Path = "oryon-demo", model: str = "lite", overrides:
         print(f"no pose: {result.reason}")
         return 3
     r_err, t_err = pose_error(result.T_aq, T_gt, T_m2c_a[:3, 3])
-    np.set_printoptions(precision=3, suppress=True)
-    print("T_A->Q (mm):\n" + str(result.T_aq))
+    print("T_A->Q (mm):\n" + np.array2string(result.T_aq, precision=3, suppress_small=True))
     from oryon.metrics import mask_iou
 
     ious = [mask_iou(m, g) for m, g in zip((result.mask_a, result.mask_q), info["masks_gt"])]

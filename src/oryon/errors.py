@@ -3,3 +3,8 @@
 
 class OryonInputError(ValueError):
     """Bad user input: wrong shapes, malformed files, invalid intrinsics or depth."""
+
+
+class OryonInternalError(RuntimeError):
+    """A broken invariant inside Oryon (a bug), not a problem with the user's input: the CLI does not
+    turn it into "bad input, exit 2" but lets it surface with its traceback."""

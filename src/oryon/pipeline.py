@@ -9,6 +9,7 @@ and the Python API::
 """
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -117,19 +118,28 @@ class OryonPipeline:
         cfg: pipeline settings (matching, registration, mask threshold).
     """
 
-    def __init__(self, model, cfg: PipelineConfig | None = None):
-        self.cfg = cfg or PipelineConfig()
+    def __init__(self, model, cfg: PipelineConfig | None = None, device: str | torch.device | None = None):
+        self.cfg = copy.deepcopy(cfg) if cfg is not None else PipelineConfig()
+        if device is not None:
+            self.cfg.device = str(device)
         self.device = torch.device(self.cfg.device)
         self.model = model.to(self.device).eval()
 
     @classmethod
     def from_pretrained(cls, name_or_path: str = "lite", cfg: PipelineConfig | None = None,
-                        overrides: list[str] | None = None) -> "OryonPipeline":
+                        overrides: list[str] | None = None,
+                        device: str | torch.device | None = None) -> "OryonPipeline":
         """Build from a preset ("lite": the shipped weights; "paper": CLIP + Swin, frozen weights from
-        cfg.clip_weights / swin_weights / catseg_weights) or an Oryon .safetensors checkpoint path."""
-        cfg = cfg or PipelineConfig()
+        cfg.clip_weights / swin_weights / catseg_weights) or an Oryon .safetensors checkpoint path.
+
+        cfg is copied, never changed; overrides ("section.key=value") and device ("cpu", "cuda:0")
+        apply to the copy.
+        """
+        cfg = copy.deepcopy(cfg) if cfg is not None else PipelineConfig()
         cfg.model = name_or_path
         cfg = apply_overrides(cfg, overrides or [])
+        if device is not None:
+            cfg.device = str(device)
         return cls(load_model(cfg), cfg)
 
     def _tensor(self, rgb: np.ndarray) -> torch.Tensor:

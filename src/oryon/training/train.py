@@ -8,6 +8,7 @@ Multi-GPU works through Lightning's DDP with no code change (``--set devices=4``
 from __future__ import annotations
 
 import json
+import logging
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -20,6 +21,8 @@ from oryon.errors import OryonInputError
 from oryon.io import write_json_atomic
 from oryon.model.losses import LossConfig
 from oryon.training.module import AugmentConfig, OptimConfig
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -123,6 +126,6 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
         "trainable_parameters": model.num_trainable_parameters(),
     }
     write_json_atomic(out / "train_log.json", log)
-    print(json.dumps({k: log[k] for k in ("pairs", "epochs", "steps", "prepare_seconds", "fit_seconds_this_run",
-                                          "samples_per_second")}, indent=1))
+    logger.info("trained: %s", json.dumps({k: log[k] for k in ("pairs", "epochs", "steps", "prepare_seconds",
+                                                               "fit_seconds_this_run", "samples_per_second")}))
     return ckpt
