@@ -62,10 +62,12 @@ def test_flip_keeps_matches_on_the_same_features():
     assert torch.equal(out["match_a"], sample["match_a"])  # A untouched
     # a coarse map cell and the output cells it covers stay together: left column -> right column
     assert torch.equal(out["enc_q"]["visual"][:, :, -1], sample["enc_q"]["visual"][:, :, 0].flip(-1))
-    raw = dict(sample, image_a=torch.rand(3, 8, 8))
-    g = torch.Generator().manual_seed(0)
-    aug = augment_sample(raw, generator=g)
-    assert aug["image_a"].shape == (3, 8, 8) and aug["image_a"].min() >= 0 and aug["image_a"].max() <= 1
+    # augment_sample flips each view with its own coin: over a few seeds both views get flipped
+    flipped = set()
+    for seed in range(8):
+        aug = augment_sample(sample, generator=torch.Generator().manual_seed(seed))
+        flipped |= {v for v in "aq" if not torch.equal(aug[f"enc_{v}"]["visual"], sample[f"enc_{v}"]["visual"])}
+    assert flipped == {"a", "q"}
 
 
 def test_lightning_fit_resume_and_export(tmp_path):
@@ -76,10 +78,10 @@ def test_lightning_fit_resume_and_export(tmp_path):
     kw = dict(accelerator="cpu", logger=False, enable_progress_bar=False, enable_model_summary=False, log_every_n_steps=1)
     module = OryonLitModule(create_model(cfg, load_encoders=False), optim=OptimConfig(lr=1e-3))
     trainer = L.Trainer(max_epochs=1, default_root_dir=tmp_path, precision="bf16-mixed", **kw)
-    trainer.fit(module, loader, loader)
+    trainer.fit(module, loader)
     ckpt = tmp_path / "last.ckpt"
     trainer.save_checkpoint(ckpt)
-    assert trainer.callback_metrics["val_loss"] > 0
+    assert trainer.callback_metrics["train_loss"] > 0
     sched = trainer.lr_scheduler_configs[0].scheduler
     assert sched.T_max == 3 and abs(sched.get_last_lr()[0] - 1e-5) < 1e-9  # cosine down to min_lr
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from oryon.errors import OryonInputError
+from oryon.errors import OryonInputError, OryonInternalError
 from oryon.metrics.masks import mean_iou
 from oryon.metrics.pose import add_or_adds, has_symmetry, mspd, mssd, query_pose_from_relative, symmetry_transforms
 from oryon.metrics.vsd import VSD_TAUS, vsd
@@ -100,7 +100,7 @@ def recalls_from_errors(errors: dict, diameter: float, image_width: int, cfg: Me
     """
     cfg = cfg or MetricsConfig()
     if len(errors["e_vsd"]) != len(cfg.vsd_taus):
-        raise OryonInputError(f"expected {len(cfg.vsd_taus)} VSD errors, got {len(errors['e_vsd'])}")
+        raise OryonInternalError(f"expected {len(cfg.vsd_taus)} VSD errors, got {len(errors['e_vsd'])}")
     out = {
         "VSD": _recall(errors["e_vsd"], cfg.vsd_thresholds),
         "MSSD": _recall(errors["e_mssd"] / diameter, cfg.mssd_thresholds),

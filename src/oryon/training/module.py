@@ -9,8 +9,6 @@ enc_a, enc_q        dict[str, Tensor]          cached encoder outputs (``Encoded
                                                ``visual`` (B, Dv, h, w), ``guidance.0`` (B, Cg, h, w),
                                                ``guidance.1`` (B, C1, 2h, 2w), ``guidance.2`` (B, C2, 4h, 4w)
 text                (B, N, Dt) float           cached text features of the prompt (N = 80 templates)
-image_a, image_q    (B, 3, H, W) float 0..1    raw images instead of enc_* (encoders run each step)
-prompt              list[str] (B)              raw prompts instead of ``text``
 mask_a, mask_q      (B, 1, S, S) float {0, 1}  GT object masks at the output resolution
                                                (S = ``model.cfg.output_size``, 192 by default)
 match_a, match_q    (B, M, 2) float            GT matches as (u, v) on the S x S output grid
@@ -19,7 +17,9 @@ match_a, match_q    (B, M, 2) float            GT matches as (u, v) on the S x S
 match_valid         (B, M) bool                which of the M rows are real matches
 ==================  =========================  ==================================================
 
-Either ``enc_a``/``enc_q``/``text`` or ``image_a``/``image_q``/``prompt`` must be present.
+Training always runs on cached encoder outputs (`oryon.training.cache`): the frozen encoders never
+run per step, so image-level augmentation (the paper's colour jitter) is not applied; flips act on
+the cached maps.
 On CPUs with AMX / AVX512-BF16, ``Trainer(precision="bf16-mixed")`` runs fusion + decoder several
 times faster than fp32 (the losses are always computed in fp32).
 ``augment_sample`` applies the paper's augmentations to one UNBATCHED sample (same keys, no B).
@@ -33,7 +33,6 @@ import lightning as L
 import torch
 from torch import Tensor
 
-from oryon.errors import OryonInputError
 from oryon.model.encoders import EncodedImage
 from oryon.model.factory import config_to_dict, save_checkpoint
 from oryon.model.losses import LossConfig, OryonLoss
@@ -51,19 +50,15 @@ class OptimConfig:
 
 @dataclass
 class AugmentConfig:
-    """Each view is flipped / jittered independently (as in the authors' code)."""
+    """Each view is flipped independently (as in the authors' code; their colour jitter needs raw
+    images, which cached-feature training does not have)."""
 
     hflip_prob: float = 0.5
     vflip_prob: float = 0.5
-    jitter_prob: float = 0.5  # raw images only
-    brightness: float = 0.125
-    contrast: float = 0.5
-    saturation: float = 0.5
-    hue: float = 0.05
 
 
 def flip_view(sample: dict, view: str, horizontal: bool, vertical: bool) -> dict:
-    """Flip one view (``"a"`` or ``"q"``) of an unbatched sample: image or cached maps, mask and matches.
+    """Flip one view (``"a"`` or ``"q"``) of an unbatched sample: cached maps, mask and matches.
 
     Every map covers the same image, so flipping each along its own last axis keeps them aligned;
     grid coordinates map as u -> S - 1 - u. A flipped cached map is only an approximation of the
@@ -75,8 +70,6 @@ def flip_view(sample: dict, view: str, horizontal: bool, vertical: bool) -> dict
     out = dict(sample)
     if f"enc_{view}" in sample:
         out[f"enc_{view}"] = {k: v.flip(dims) for k, v in sample[f"enc_{view}"].items()}
-    if f"image_{view}" in sample:
-        out[f"image_{view}"] = sample[f"image_{view}"].flip(dims)
     mask = sample[f"mask_{view}"]
     out[f"mask_{view}"] = mask.flip(dims)
     uv = sample[f"match_{view}"].clone()
@@ -90,16 +83,10 @@ def flip_view(sample: dict, view: str, horizontal: bool, vertical: bool) -> dict
 
 
 def augment_sample(sample: dict, cfg: AugmentConfig = AugmentConfig(), generator: torch.Generator | None = None) -> dict:
-    """Random h/v flips of each view; colour jitter of raw images. Returns a new dict."""
-    from torchvision.transforms import ColorJitter
-
+    """Random h/v flips of each view. Returns a new dict."""
     rand = lambda: torch.rand((), generator=generator).item()  # noqa: E731
-    jitter = ColorJitter(cfg.brightness, cfg.contrast, cfg.saturation, cfg.hue)
     for view in ("a", "q"):
         sample = flip_view(sample, view, rand() < cfg.hflip_prob, rand() < cfg.vflip_prob)
-        if f"image_{view}" in sample and rand() < cfg.jitter_prob:
-            sample = dict(sample)
-            sample[f"image_{view}"] = jitter(sample[f"image_{view}"]).clamp(0, 1)
     return sample
 
 
@@ -118,12 +105,8 @@ class OryonLitModule(L.LightningModule):
         )
 
     def forward(self, batch: dict) -> dict[str, Tensor]:
-        if "enc_a" in batch:
-            enc_a, enc_q = EncodedImage.from_dict(batch["enc_a"]), EncodedImage.from_dict(batch["enc_q"])
-            return self.model.forward_features(enc_a, enc_q, batch["text"])
-        if "image_a" in batch:
-            return self.model(batch["image_a"], batch["image_q"], list(batch["prompt"]))
-        raise OryonInputError("batch needs enc_a/enc_q/text or image_a/image_q/prompt")
+        enc_a, enc_q = EncodedImage.from_dict(batch["enc_a"]), EncodedImage.from_dict(batch["enc_q"])
+        return self.model.forward_features(enc_a, enc_q, batch["text"])
 
     def _step(self, batch: dict, stage: str) -> Tensor:
         losses = self.criterion(self(batch), batch)
@@ -134,9 +117,6 @@ class OryonLitModule(L.LightningModule):
 
     def training_step(self, batch: dict, batch_idx: int) -> Tensor:
         return self._step(batch, "train")
-
-    def validation_step(self, batch: dict, batch_idx: int) -> Tensor:
-        return self._step(batch, "val")
 
     def configure_optimizers(self):
         c = self.optim_cfg

@@ -28,7 +28,7 @@ logger = logging.getLogger(__name__)
 @dataclass
 class TrainConfig:
     """Paper recipe: 20 epochs, batch 32, Adam 1e-4 -> 1e-5 cosine, wd 5e-4, lambda_P = lambda_N = 0.5,
-    lambda_M = 1, flips + colour jitter. `limit` caps the number of training pairs."""
+    lambda_M = 1, flips (no colour jitter: training runs on cached encoder outputs). `limit` caps the number of training pairs."""
 
     preset: str = "lite"
     epochs: int = 20
