@@ -7,10 +7,10 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import pytest  # noqa: E402
 
-from oryon.data import assets  # noqa: E402
-from oryon.data.assets import AssetConfig, import_catalogs
+from oryon.data.assets import import_catalogs  # noqa: E402
+from oryon.data.catalog import CATALOG_DIR, AssetConfig  # noqa: E402
 
-requires_catalogs = pytest.mark.skipif(not any(assets.CATALOG_DIR.glob("*.sh3f")),
+requires_catalogs = pytest.mark.skipif(not any(CATALOG_DIR.glob("*.sh3f")),
                                        reason="Debian sweethome3d-furniture not installed")
 CATALOG_OBJECTS = ["KatorLegaz#28", "KatorLegaz#34", "Scopia#118", "KatorLegaz#87"]  # mug, plate, medicine box, bottle
 

@@ -5,22 +5,24 @@ import numpy as np
 import pytest
 import trimesh
 
-from oryon.data import assets
-from oryon.data.assets import (AssetConfig, colour_name, describe, dominant_colours, find_symmetries, import_catalogs,
-                               import_user_mesh, load_catalog_parts, split_objects, tabletop_entries)
+from oryon.data.assets import import_catalogs, import_user_mesh
+from oryon.data.catalog import CATALOG_DIR, AssetConfig, load_catalog_parts, parse_properties, tabletop_entries
+from oryon.data.descriptions import colour_name, describe, dominant_colours
+from oryon.data.symmetry import find_symmetries
+from oryon.data.taxonomy import object_category, split_objects
 from oryon.data.bop import BopDataset, read_models_info
 from oryon.data.prompts import PROMPT_VARIANTS, prompt_variant, substitute_synonym
 from oryon.model.templates import apply_templates, clip_templates
 from oryon.errors import OryonInputError
 
-needs_catalogs = pytest.mark.skipif(not any(assets.CATALOG_DIR.glob("*.sh3f")),
+needs_catalogs = pytest.mark.skipif(not any(CATALOG_DIR.glob("*.sh3f")),
                                     reason="Debian sweethome3d-furniture not installed")
 FEW = ["KatorLegaz#28", "KatorLegaz#34", "Scopia#118"]  # coffee mug (handle), round plate, medicine box
 
 
 def test_properties_parsing():
     text = "# comment\nname#1=Bill 10\\u20ac\nwidth#1 = 12.5\n\n! other comment\ncreator#1=A & B"
-    p = assets._parse_properties(text)
+    p = parse_properties(text)
     assert p == {"name#1": "Bill 10\u20ac", "width#1": "12.5", "creator#1": "A & B"}
 
 
@@ -65,7 +67,7 @@ def test_tabletop_filter_and_catalog_scaling():
     assert all(max(e.width, e.depth, e.height) <= 40 for e in entries)
     assert not any("plug" in e.name.lower() or "switch" in e.name.lower() for e in entries)
     mug = next(e for e in entries if e.source_id == "KatorLegaz#28")
-    parts = load_catalog_parts(mug, assets.CATALOG_DIR)
+    parts = load_catalog_parts(mug, CATALOG_DIR)
     lo = np.min([p.bounds[0] for p in parts], axis=0)
     hi = np.max([p.bounds[1] for p in parts], axis=0)
     # width -> x, depth -> y, height -> z (Z up), in mm, centred at the box centre
@@ -128,7 +130,7 @@ def test_split_holds_out_objects_and_categories():
 @needs_catalogs
 def test_catalog_split_has_heldout_categories():
     entries = tabletop_entries()
-    objects = {i: {"category": assets.object_category(e.name), "source_model": e.model} for i, e in enumerate(entries)}
+    objects = {i: {"category": object_category(e.name), "source_model": e.model} for i, e in enumerate(entries)}
     split = split_objects(objects)
     test_cats = {objects[i]["category"] for i, s in split.items() if s == "test"}
     train_cats = {objects[i]["category"] for i, s in split.items() if s == "train"}

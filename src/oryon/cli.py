@@ -36,7 +36,8 @@ def cmd_add_object(a) -> int:
 
     obj_id = import_user_mesh(a.mesh, a.name, a.description, scale_to_mm=a.scale_to_mm, models_dir=a.models,
                               category=a.category, synonyms=tuple(a.synonym), misleading=a.misleading,
-                              licence=a.licence, creator=a.creator, split=a.split, symmetric=a.symmetric)
+                              licence=a.licence, creator=a.creator, split=a.split, symmetric=a.symmetric,
+                              force=a.force, replace=a.replace)
     print(f"added {a.name!r} as object {obj_id} to {a.models}")
     return 0
 
@@ -167,6 +168,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--creator", default="user")
     p.add_argument("--split", choices=["train", "test"], default="test")
     p.add_argument("--symmetric", action="store_true", help="continuous symmetry about the model's Z axis")
+    p.add_argument("--force", action="store_true", help="accept a size outside 10..2000 mm (largest side)")
+    p.add_argument("--replace", action="store_true", help="overwrite the object of the same name")
     p.set_defaults(func=cmd_add_object)
 
     p = sub.add_parser("preview", help="contact sheet of a dataset's scenes with masks and prompts")

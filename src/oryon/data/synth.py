@@ -21,8 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from oryon.data import bop
-from oryon.data.assets import AssetConfig, cached_catalog_models, copy_models, load_render_model
+from oryon.data.asset_cache import cached_catalog_models, copy_models
+from oryon.data.catalog import AssetConfig
 from oryon.data.images import write_depth, write_image_atomic, write_mask
+from oryon.data.meshes import load_render_model
 from oryon.data.pairs import load_pairs, pair_summary, pairs_path, sample_pairs, save_pairs
 from oryon.data.rendering import Renderer
 from oryon.data.scenes import SynthConfig, render_scene, sample_scene, scene_object_ids
