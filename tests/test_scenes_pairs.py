@@ -199,10 +199,15 @@ def test_deterministic_and_resumable(dataset, models, tmp_path, monkeypatch):
 
 def test_preview_and_stats(dataset, tmp_path):
     out, _ = dataset
-    png = synth.preview(out, "train", tmp_path / "sheet.png", n=2)
     from PIL import Image
+
+    from oryon.visualization import dataset_preview
+
+    png = dataset_preview(out, "train", tmp_path / "sheet.png", n=2)
     im = np.asarray(Image.open(png))
     assert im.shape[0] > 100 and im.std() > 10
+    rgb = im[..., :3].astype(int)
+    assert (rgb[..., 1] - np.maximum(rgb[..., 0], rgb[..., 2]) > 60).sum() > 100  # the masks, tinted green
     st = synth.stats(out, "train", measure_fps=False)
     assert st["objects"] <= 4 and st["images"] == 3 * st["scenes"] and 0 < st["visib_fract_mean"] <= 1
     assert st["pairs"]["pairs"] == 6

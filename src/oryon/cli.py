@@ -43,9 +43,9 @@ def cmd_add_object(a) -> int:
 
 
 def cmd_preview(a) -> int:
-    from oryon.data.synth import preview
+    from oryon.visualization import dataset_preview
 
-    preview(a.data, a.split, a.out, n=a.n)
+    dataset_preview(a.data, a.split, a.out, n=a.n)
     print(f"wrote {a.out}")
     return 0
 

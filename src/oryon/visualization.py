@@ -510,3 +510,34 @@ def save_png(path: str | Path, image: np.ndarray) -> Path:
     if not ok:
         raise OryonInputError(f"could not encode a PNG for {path}")
     return write_bytes_atomic(path, data.tobytes())
+
+
+def dataset_preview(dataset_dir: str | Path, split: str, out_png: str | Path, n: int = 8, tile_w: int = 320) -> Path:
+    """Contact sheet of a BOP dataset (`oryon preview`): n pairs (anchor | query) with the object's
+    visible mask in green and the prompt; without a pair list, n images with every visible mask in
+    its own colour."""
+    from oryon.data.bop import BopDataset
+    from oryon.data.pairs import load_pairs, pairs_path
+
+    ds = BopDataset(dataset_dir, split)
+    pp = pairs_path(dataset_dir, split)
+    images, captions = [], []
+    if pp.is_file():
+        for p in load_pairs(pp)[:n]:
+            images.append(np.concatenate([overlay_mask(ds.rgb(s, i), ds.mask_visib(s, i, g)) for s, i, g in
+                                          ((p.scene_a, p.im_a, p.gt_idx_a), (p.scene_q, p.im_q, p.gt_idx_q))], axis=1))
+            captions.append(f"#{p.pair_id} obj {p.obj_id}: \"{p.prompt}\"  ({p.scene_a}/{p.im_a} -> "
+                            f"{p.scene_q}/{p.im_q}, {p.n_matches} GT matches)")
+    else:
+        palette = np.random.default_rng(0).integers(60, 255, (64, 3))
+        for s in ds.scene_ids()[:n]:
+            rgb = ds.rgb(s, 0)
+            for g, ann in enumerate(ds.gt(s, 0)):
+                rgb = overlay_mask(rgb, ds.mask_visib(s, 0, g), palette[ann["obj_id"] % 64], contour=False)
+            images.append(rgb)
+            captions.append(f"scene {s}: " + ", ".join(ds.object_name(a["obj_id"]) for a in ds.gt(s, 0)))
+    if not images:
+        raise OryonInputError(f"nothing to preview in {Path(dataset_dir) / split}")
+    sheet = contact_sheet(images, captions, columns=1 if pp.is_file() else 2,
+                          thumb_width=2 * tile_w if pp.is_file() else tile_w)
+    return save_png(out_png, sheet)

@@ -61,11 +61,6 @@ def object_prompt(dataset: BopDataset, obj_id: int, prompts: dict[int, str] | No
     return meta.get("description") or meta.get("name") or f"object {obj_id}"
 
 
-def load_prompt_mapping(path: str | Path) -> dict[int, str]:
-    """JSON {obj_id: prompt} (as written by users for real datasets)."""
-    return {int(k): str(v) for k, v in read_json(path).items()}
-
-
 def visible_points(dataset: BopDataset, scene_id: int, im_id: int, gt_idx: int) -> tuple[np.ndarray, np.ndarray]:
     """Back-projected visible pixels of one annotation: (N, 3) camera points (mm) and (N, 2) pixels (u, v)."""
     depth = dataset.depth(scene_id, im_id)

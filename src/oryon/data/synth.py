@@ -176,61 +176,6 @@ def synthesize(out_dir: str | Path, split: str, n_pairs: int, seed: int = 0, con
 
 
 # ---------------------------------------------------------------- inspection
-def _overlay(rgb: np.ndarray, mask: np.ndarray, color=(0, 255, 0), alpha: float = 0.45) -> np.ndarray:
-    out = rgb.astype(np.float32)
-    out[mask] = (1 - alpha) * out[mask] + alpha * np.asarray(color, np.float32)
-    return out.astype(np.uint8)
-
-
-def preview(dataset_dir: str | Path, split: str, out_png: str | Path, n: int = 8, tile_w: int = 320) -> Path:
-    """Contact sheet: n pairs (anchor | query) with the object's visible mask in green and the prompt.
-
-    Without a pair list, n images with every visible mask overlaid in its own colour.
-    """
-    from PIL import Image, ImageDraw
-
-    ds = bop.BopDataset(dataset_dir, split)
-    pp = pairs_path(dataset_dir, split)
-    rows = []
-    if pp.is_file():
-        for p in load_pairs(pp)[:n]:
-            tiles = [_overlay(ds.rgb(s, i), ds.mask_visib(s, i, g)) for s, i, g in
-                     ((p.scene_a, p.im_a, p.gt_idx_a), (p.scene_q, p.im_q, p.gt_idx_q))]
-            rows.append((np.concatenate(tiles, axis=1), f"#{p.pair_id} obj {p.obj_id}: \"{p.prompt}\"  "
-                                                        f"({p.scene_a}/{p.im_a} -> {p.scene_q}/{p.im_q}, {p.n_matches} GT matches)"))
-    else:
-        palette = np.random.default_rng(0).integers(60, 255, (64, 3))
-        for s in ds.scene_ids()[:n]:
-            rgb = ds.rgb(s, 0)
-            for g, ann in enumerate(ds.gt(s, 0)):
-                rgb = _overlay(rgb, ds.mask_visib(s, 0, g), palette[ann["obj_id"] % 64])
-            names = ", ".join(ds.object_name(a["obj_id"]) for a in ds.gt(s, 0))
-            rows.append((rgb, f"scene {s}: {names}"))
-    if not rows:
-        raise OryonInputError(f"nothing to preview in {Path(dataset_dir) / split}")
-    cap_h = 18
-    images = []
-    for img, caption in rows:
-        im = Image.fromarray(img)
-        scale = tile_w * (2 if pp.is_file() else 1) / im.width
-        im = im.resize((round(im.width * scale), round(im.height * scale)), Image.BILINEAR)
-        canvas = Image.new("RGB", (im.width, im.height + cap_h), "white")
-        canvas.paste(im, (0, cap_h))
-        ImageDraw.Draw(canvas).text((4, 3), caption[:110], fill="black")
-        images.append(canvas)
-    cols = 1 if pp.is_file() else 2
-    w = max(i.width for i in images)
-    h = max(i.height for i in images)
-    n_rows = math.ceil(len(images) / cols)
-    sheet = Image.new("RGB", (w * cols, h * n_rows), "white")
-    for k, im in enumerate(images):
-        sheet.paste(im, ((k % cols) * w, (k // cols) * h))
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    sheet.save(out_png)
-    return out_png
-
-
 def stats(dataset_dir: str | Path, split: str, measure_fps: bool = True) -> dict:
     """Dataset statistics; optionally the rendering throughput on two frames of a fresh scene."""
     ds = bop.BopDataset(dataset_dir, split)
