@@ -10,8 +10,11 @@ import pytest  # noqa: E402
 from oryon.data.assets import import_catalogs  # noqa: E402
 from oryon.data.catalog import CATALOG_DIR, AssetConfig  # noqa: E402
 
-requires_catalogs = pytest.mark.skipif(not any(CATALOG_DIR.glob("*.sh3f")),
-                                       reason="Debian sweethome3d-furniture not installed")
+# Without the Debian catalogs these tests are skipped on a developer's machine, but in CI (CI=true) they
+# run and fail: a CI without the catalogs must not pass by hiding the end-to-end tests.
+IN_CI = os.environ.get("CI", "").lower() in ("1", "true", "yes")
+requires_catalogs = pytest.mark.skipif(not IN_CI and not any(CATALOG_DIR.glob("*.sh3f")),
+                                       reason="Debian sweethome3d-furniture not installed (scripts/setup.sh)")
 CATALOG_OBJECTS = ["KatorLegaz#28", "KatorLegaz#34", "Scopia#118", "KatorLegaz#87"]  # mug, plate, medicine box, bottle
 
 

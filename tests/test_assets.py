@@ -14,9 +14,8 @@ from oryon.data.bop import BopDataset, read_models_info
 from oryon.data.prompts import PROMPT_VARIANTS, prompt_variant, substitute_synonym
 from oryon.model.templates import apply_templates, clip_templates
 from oryon.errors import OryonInputError
+from conftest import requires_catalogs
 
-needs_catalogs = pytest.mark.skipif(not any(CATALOG_DIR.glob("*.sh3f")),
-                                    reason="Debian sweethome3d-furniture not installed")
 FEW = ["KatorLegaz#28", "KatorLegaz#34", "Scopia#118"]  # coffee mug (handle), round plate, medicine box
 
 
@@ -60,7 +59,7 @@ def test_symmetry_detection():
         assert np.allclose(R @ R.T, np.eye(3)) and np.isclose(np.trace(R), -1)
 
 
-@needs_catalogs
+@requires_catalogs
 def test_tabletop_filter_and_catalog_scaling():
     entries = tabletop_entries()
     assert len(entries) > 100
@@ -75,7 +74,7 @@ def test_tabletop_filter_and_catalog_scaling():
     assert np.allclose(hi + lo, 0, atol=1e-6)
 
 
-@needs_catalogs
+@requires_catalogs
 def test_import_writes_bop_models_and_is_cached(tmp_path):
     models = tmp_path / "models"
     objects = import_catalogs(models, only=FEW)
@@ -127,7 +126,7 @@ def test_split_holds_out_objects_and_categories():
     assert {"cup", "toy", "bowl"} <= train  # every other category keeps training objects
 
 
-@needs_catalogs
+@requires_catalogs
 def test_catalog_split_has_heldout_categories():
     entries = tabletop_entries()
     objects = {i: {"category": object_category(e.name), "source_model": e.model} for i, e in enumerate(entries)}

@@ -69,10 +69,9 @@ def test_estimate_gives_the_pose_of_evaluate(dataset, tmp_path):
                  f"--{side}-intrinsics", str(k_file)]
     code = main(args)
     pose = json.loads((tmp_path / "est" / "pose.json").read_text())
-    if record["T_pred"] is None:
-        assert code == 3 and pose["T_aq"] is None
-    else:
-        assert code == 0 and np.allclose(pose["T_aq"], record["T_pred"], atol=1e-6)
+    # this seeded pair gets a pose from both (the failure path is tested in test_failures_are_results...)
+    assert record["T_pred"] is not None and code == 0
+    assert np.allclose(pose["T_aq"], record["T_pred"], atol=1e-6)
     assert (tmp_path / "est" / "matches.png").is_file() and (tmp_path / "est" / "mask_query.png").is_file()
 
 

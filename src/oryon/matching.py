@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import faiss
 import numpy as np
 
 from oryon.errors import OryonInputError
@@ -92,6 +91,8 @@ def _cells_to_pixels(cells: np.ndarray, grid_hw: tuple[int, int], image_hw: tupl
 
 def _nearest(queries: np.ndarray, base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact inner-product nearest neighbour of each query row in base: (cos (N,), index (N,))."""
+    import faiss  # here, not at import: commands that never match (synth, stats) do not load it
+
     index = faiss.IndexFlatIP(base.shape[1])
     index.add(base)
     cos, idx = index.search(queries, 1)
