@@ -85,3 +85,12 @@ def test_cli_keeps_internal_errors_apart_from_bad_input(monkeypatch):
         cli.main(["table", "x"])
     args.func = bad_input
     assert cli.main(["table", "x"]) == 2
+
+
+def test_paper_preset_refuses_to_run_on_catseg_weights_alone(tmp_path):
+    """README: without trained heads the paper preset refuses to run (CAT-Seg leaves some untrained)."""
+    from oryon import OryonPipeline
+    from oryon.errors import OryonInputError
+
+    with pytest.raises(OryonInputError, match="checkpoint=FILE"):
+        OryonPipeline.from_pretrained("paper", overrides=[f"catseg_weights={tmp_path / 'catseg.pth'}"])

@@ -53,7 +53,10 @@ def read_json(path: str | Path):
 
 
 def save_safetensors(path: str | Path, tensors: dict, metadata: dict[str, str] | None = None) -> Path:
-    """Write torch tensors as safetensors (the only weight format Oryon reads or writes)."""
+    """Write torch tensors as safetensors, the format of every checkpoint Oryon writes.
+
+    (Oryon reads its own checkpoints only as safetensors; third-party frozen weights may also be
+    .pth / .bin / Lightning .ckpt files, read as plain tensors: `oryon.model.weight_files`.)"""
     from safetensors.torch import save_file
 
     return atomic_write(path, lambda tmp: save_file({k: v.contiguous() for k, v in tensors.items()}, tmp,

@@ -101,9 +101,9 @@ def load_model(cfg: PipelineConfig):
     weights = EncoderWeights(clip=cfg.clip_weights, swin=cfg.swin_weights, catseg=cfg.catseg_weights)
     if cfg.model in list_presets():
         checkpoint = cfg.checkpoint or ("oryon-lite" if cfg.model == "lite" else None)
-        if checkpoint is None and cfg.catseg_weights is None:
+        if checkpoint is None:  # CAT-Seg weights only start training: they lack part of fusion and decoder
             raise OryonInputError(f"preset {cfg.model!r} has no trained fusion/decoder: --set checkpoint=FILE "
-                                  "(from `oryon train`) or --set catseg_weights=FILE")
+                                  "(from `oryon train`; catseg_weights alone leaves heads untrained)")
         return create_model(cfg.model, checkpoint, encoder_weights=weights)
     if not Path(cfg.model).is_file():
         raise OryonInputError(f"model {cfg.model!r} is neither a preset ({', '.join(list_presets())}) nor a file")
