@@ -2,7 +2,6 @@
 (timm and sentence-transformers, which the package itself no longer imports)."""
 import warnings
 
-import pytest
 import torch
 
 from oryon.model.efficientnet_lite import EfficientNetLite0Features
