@@ -80,7 +80,7 @@ def test_demo_pair_pose_is_correct(pipe, tmp_path):
     result = pipe(anchor, query, info["prompt"])
     assert result.ok, result.reason
     r_err, t_err = pose_error(result.T_aq, np.asarray(info["T_aq_gt"]), np.asarray(info["T_m2c_anchor"])[:3, 3])
-    assert r_err < 10 and t_err < 20
+    assert r_err < 4 and t_err < 8  # README: the shipped model gets it to 1.95 deg and 3.2 mm
     write_outputs(tmp_path, anchor, query, info["prompt"], result, np.asarray(info["model_points"]),
                   np.asarray(info["T_m2c_anchor"]))
     for name in ("pose.json", "masks.png", "matches.png", "pose.png", "model_at_pose.png"):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from oryon.demo import load_example, pose_error
+from oryon.demo import load_example
 from oryon.metrics import mask_iou
 from oryon.model import create_model
 from test_model import random_encoded, tiny_config
@@ -55,14 +55,6 @@ def demo_result():
 
     anchor, query, info = load_example()
     return OryonPipeline.from_pretrained("lite")(anchor, query, info["prompt"]), info
-
-
-def test_demo_pair_is_as_accurate_as_the_demo_says(demo_result):
-    """README: the shipped model gets the demo pair to 1.95 deg and 3.2 mm."""
-    result, info = demo_result
-    assert result.ok, result.reason
-    r_err, t_err = pose_error(result.T_aq, np.asarray(info["T_aq_gt"]), np.asarray(info["T_m2c_anchor"])[:3, 3])
-    assert r_err < 4 and t_err < 8
 
 
 def test_demo_pair_golden(demo_result):
