@@ -151,7 +151,7 @@ def test_verification_needs_evidence_and_ransac_keeps_distinct_hypotheses():
     from oryon.errors import OryonInputError
 
     with pytest.raises(OryonInputError, match="depth evidence"):
-        register(P_a, P_q, RegistrationConfig(verify=True))
+        register(P_a, P_q, RegistrationConfig(verify=True, icp=False))
     from oryon.registration import ransac_kabsch
 
     res = ransac_kabsch(P_a, P_q, 5.0, 3000, num_hypotheses=5)

@@ -123,7 +123,7 @@ def _cells_to_pixels(cells: np.ndarray, grid_hw: tuple[int, int], image_hw: tupl
 
 def _nearest(queries: np.ndarray, base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact inner-product nearest neighbour of each query row in base: (cos (N,), index (N,))."""
-    import faiss  # loaded only where features are matched
+    import faiss  # here, not at import: commands that never match (synth, stats) do not load it
 
     index = faiss.IndexFlatIP(base.shape[1])
     index.add(np.ascontiguousarray(base, dtype=np.float32))

@@ -38,8 +38,9 @@ class RegistrationConfig:
     verify: choose among the solver's `verify_hypotheses` best hypotheses by depth consistency
         (`oryon.registration.verify`): points within `verify_tolerance` mm of the observed surface count
         for a pose, points in free space against it, with weight `free_space_weight`. The 180-degree flips
-        of the `verify_flips` best hypotheses join the candidates; with `icp`, every candidate is first
-        refined by a short ICP (`verify_icp_iterations` on `verify_icp_points` points per view).
+        of the `verify_flips` best hypotheses join the candidates; with `icp`, the `verify_refine` most
+        consistent candidates are refined by a short ICP (`verify_icp_iterations` on `verify_icp_points`
+        points per view) and scored again.
     """
 
     solver: str = "ransac"
@@ -56,12 +57,14 @@ class RegistrationConfig:
     icp_max_distance: float = 20.0
     icp_trim_ratio: float = 0.8
     icp_point_to_plane: bool = True
+    icp_points: int = 2000
     spacing_factor: float = 1.5
     verify: bool = True
     verify_hypotheses: int = 50
     verify_tolerance: float = 10.0
     free_space_weight: float = 1.0
     verify_flips: int = 3
+    verify_refine: int = 8
     verify_icp_iterations: int = 10
     verify_icp_points: int = 500
 
@@ -119,15 +122,18 @@ def register(
         anchor, query = evidence
         hypotheses = result.hypotheses if result.hypotheses is not None else result.T[None]
         hypotheses = np.concatenate([hypotheses, flipped_hypotheses(hypotheses[: cfg.verify_flips], anchor.points)])
-        if cfg.icp:
-            src, dst = anchor.points[: cfg.verify_icp_points], query.points[: cfg.verify_icp_points]
-            hypotheses = np.stack([icp_refine(T, src, dst, cfg.verify_icp_iterations, cfg.icp_max_distance,
-                                              cfg.icp_trim_ratio, seed=cfg.seed) for T in hypotheses])
         best, scores = best_verified(hypotheses, anchor, query, cfg.verify_tolerance, cfg.free_space_weight)
+        if cfg.icp:  # a rough but right pose can trail a precise wrong one until both are refined
+            src, dst = anchor.points[: cfg.verify_icp_points], query.points[: cfg.verify_icp_points]
+            top = np.argsort(-scores, kind="stable")[: cfg.verify_refine]
+            refined = np.stack([icp_refine(T, src, dst, cfg.verify_icp_iterations, cfg.icp_max_distance,
+                                           cfg.icp_trim_ratio, seed=cfg.seed) for T in hypotheses[top]])
+            hypotheses = np.concatenate([hypotheses, refined])
+            best, scores = best_verified(hypotheses, anchor, query, cfg.verify_tolerance, cfg.free_space_weight)
         T, score = hypotheses[best], scores[best]
     if cfg.icp:
         T_icp = icp_refine(T, cloud_a, cloud_q, cfg.icp_iterations, cfg.icp_max_distance, cfg.icp_trim_ratio,
-                           seed=cfg.seed, point_to_plane=cfg.icp_point_to_plane)
+                           max_points=cfg.icp_points, seed=cfg.seed, point_to_plane=cfg.icp_point_to_plane)
         # ICP can slide two partial views into a wrong overlap: keep it only if the depth agrees more
         score_icp = None if score is None else consistency_score(T_icp, *evidence, cfg.verify_tolerance,
                                                                   cfg.free_space_weight)

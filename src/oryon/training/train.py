@@ -8,23 +8,27 @@ Multi-GPU works through Lightning's DDP with no code change (``--set devices=4``
 from __future__ import annotations
 
 import json
+import logging
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import torch
 
-from oryon.data.bop import BopDataset, write_json_atomic
+from oryon.data.bop import BopDataset
 from oryon.data.pairs import load_pairs, pairs_path
 from oryon.errors import OryonInputError
+from oryon.io import write_json_atomic
 from oryon.model.losses import LossConfig
 from oryon.training.module import AugmentConfig, OptimConfig
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass
 class TrainConfig:
     """Paper recipe: 20 epochs, batch 32, Adam 1e-4 -> 1e-5 cosine, wd 5e-4, lambda_P = lambda_N = 0.5,
-    lambda_M = 1, flips + colour jitter. `limit` caps the number of training pairs."""
+    lambda_M = 1, flips (no colour jitter: training runs on cached encoder outputs). `limit` caps the number of training pairs."""
 
     preset: str = "lite"
     epochs: int = 20
@@ -122,6 +126,6 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
         "trainable_parameters": model.num_trainable_parameters(),
     }
     write_json_atomic(out / "train_log.json", log)
-    print(json.dumps({k: log[k] for k in ("pairs", "epochs", "steps", "prepare_seconds", "fit_seconds_this_run",
-                                          "samples_per_second")}, indent=1))
+    logger.info("trained: %s", json.dumps({k: log[k] for k in ("pairs", "epochs", "steps", "prepare_seconds",
+                                                               "fit_seconds_this_run", "samples_per_second")}))
     return ckpt
