@@ -7,7 +7,7 @@ import pytest
 from conftest import requires_catalogs
 from oryon.config import PipelineConfig, apply_overrides
 from oryon.data import bop
-from oryon.data.assets import load_render_model
+from oryon.data.meshes import load_render_model
 from oryon.data.rendering import Renderer
 from oryon.data.scenes import SceneSpec, SynthConfig, build_room, render_scene, sample_lighting
 from oryon.data.view import View
