@@ -118,8 +118,10 @@ def _model_for_picture(mesh_path, pose_path):
 
 def cmd_estimate(a) -> int:
     from oryon.data.view import load_view
+    from oryon.io import check_output_dir
     from oryon.pipeline import OryonPipeline, write_outputs
 
+    check_output_dir(a.out)
     anchor = load_view(a.anchor_rgb, a.anchor_depth, a.anchor_intrinsics, a.anchor_depth_scale, name="anchor")
     query = load_view(a.query_rgb, a.query_depth, a.query_intrinsics, a.query_depth_scale, name="query")
     if not a.prompt or not a.prompt.strip():

@@ -58,3 +58,60 @@ def save_safetensors(path: str | Path, tensors: dict, metadata: dict[str, str] |
 
     return atomic_write(path, lambda tmp: save_file({k: v.contiguous() for k, v in tensors.items()}, tmp,
                                                     metadata=metadata))
+
+
+def check_output_dir(path: str | Path, option: str = "--out") -> Path:
+    """Make sure `path` is (or can become) a writable folder before any expensive work starts.
+
+    A path that is a file, lies under a file, or sits in a folder we cannot write to is an input error
+    naming `option`. Creates the folder (and its parents) when missing.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OryonInputError(f"{option} {path} is a file, not a folder: choose another {option}")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OryonInputError(f"{option} {path} lies under the file {parent}: choose another {option}")
+            break
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".oryon-write-check.")
+        os.close(fd)
+        os.remove(probe)
+    except OSError as e:
+        raise OryonInputError(f"{option} {path} is not writable: {e.strerror or e}") from None
+    return path
+
+
+def write_file_set(out_dir: str | Path, known_names: tuple[str, ...], write: Callable[[Path], None],
+                   commit_name: str) -> list[str]:
+    """Write a set of output files into `out_dir` as one unit.
+
+    `write(staging)` writes the files into a hidden staging folder inside `out_dir`; only when it has
+    finished are the files of an earlier run (any of `known_names`) removed and the new ones moved in,
+    `commit_name` (the file that claims a result, e.g. pose.json) last. So the folder never mixes two
+    runs, and a crash leaves either the old set or no `commit_name` at all. Files of other names are
+    left alone. Returns the names written. A failing write (full disk, ...) is an input error.
+    """
+    out = check_output_dir(out_dir)
+    staging = Path(tempfile.mkdtemp(dir=out, prefix=".staging-"))
+    try:
+        try:
+            write(staging)
+        except OSError as e:
+            raise OryonInputError(f"cannot write outputs to {out}: {e.strerror or e}") from None
+        new = sorted(p.name for p in staging.iterdir())
+        if commit_name in new:  # the claim goes last
+            new.remove(commit_name)
+            new.append(commit_name)
+        for name in (commit_name, *known_names):  # the old claim goes first
+            if (out / name).is_file():
+                os.remove(out / name)
+        for name in new:
+            os.replace(staging / name, out / name)
+        return new
+    finally:
+        for leftover in staging.iterdir():
+            os.remove(leftover)
+        staging.rmdir()

@@ -192,10 +192,15 @@ class OryonPipeline:
         return solve_pose(matches, anchor, query, mask_a, mask_q, self.cfg, timings)
 
 
+OUTPUT_FILES = ("pose.json", "mask_anchor.png", "mask_query.png", "masks.png", "matches.png", "pose.png",
+                "model_at_pose.png")
+
+
 def write_outputs(out_dir: str | Path, anchor: View, query: View, prompt: str, result: PoseResult,
                   model_points: np.ndarray | None = None, T_m2c_anchor: np.ndarray | None = None,
                   T_gt: np.ndarray | None = None) -> Path:
-    """Write pose.json, both masks and the pictures (masks, matches, pose) into out_dir.
+    """Write pose.json, both masks and the pictures (masks, matches, pose) into out_dir, as one set
+    (`oryon.io.write_file_set`: files of an earlier run are replaced, never mixed with these).
 
     model_points: optional (N, 3) surface points of the object model (mm) and T_m2c_anchor its (4, 4)
         pose in the anchor: the model, coloured by its 3D coordinates, is drawn in the query at
@@ -203,27 +208,31 @@ def write_outputs(out_dir: str | Path, anchor: View, query: View, prompt: str, r
     """
     from oryon import visualization as viz
     from oryon.data.bop import write_json_atomic, write_mask
+    from oryon.io import write_file_set
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     info = result.to_json() | {"prompt": prompt}
     if T_gt is not None:
         info["T_aq_gt"] = np.asarray(T_gt).tolist()
-    write_json_atomic(out / "pose.json", info)
-    write_mask(out / "mask_anchor.png", result.mask_a)
-    write_mask(out / "mask_query.png", result.mask_q)
-    viz.save_png(out / "masks.png", np.concatenate(
-        [viz.overlay_mask(anchor.rgb, result.mask_a), viz.overlay_mask(query.rgb, result.mask_q)], axis=1))
-    viz.save_png(out / "matches.png", viz.draw_matches(anchor.rgb, query.rgb, result.matches.uv_a,
-                                                       result.matches.uv_q, result.inliers,
-                                                       mask_a=result.mask_a, mask_q=result.mask_q))
-    if result.ok:
-        points_a = backproject(anchor.depth, anchor.K, result.mask_a)[0]
-        lines = [result.summary()]
-        viz.save_png(out / "pose.png", viz.pose_panel(
-            anchor.rgb, query.rgb, result.mask_a, result.mask_q, result.matches.uv_a, result.matches.uv_q,
-            result.inliers, points_a, result.T_aq, query.K, prompt, title_lines=lines, T_aq_gt=T_gt))
-        if model_points is not None and T_m2c_anchor is not None:
-            T_m2c_query = result.T_aq @ np.asarray(T_m2c_anchor)
-            viz.save_png(out / "model_at_pose.png", viz.overlay_coordinates(query.rgb, model_points, T_m2c_query, query.K))
-    return out
+
+    def write(out: Path) -> None:
+        write_mask(out / "mask_anchor.png", result.mask_a)
+        write_mask(out / "mask_query.png", result.mask_q)
+        viz.save_png(out / "masks.png", viz.side_by_side(
+            [viz.overlay_mask(anchor.rgb, result.mask_a), viz.overlay_mask(query.rgb, result.mask_q)]))
+        viz.save_png(out / "matches.png", viz.draw_matches(anchor.rgb, query.rgb, result.matches.uv_a,
+                                                           result.matches.uv_q, result.inliers,
+                                                           mask_a=result.mask_a, mask_q=result.mask_q))
+        if result.ok:
+            points_a = backproject(anchor.depth, anchor.K, result.mask_a)[0]
+            viz.save_png(out / "pose.png", viz.pose_panel(
+                anchor.rgb, query.rgb, result.mask_a, result.mask_q, result.matches.uv_a, result.matches.uv_q,
+                result.inliers, points_a, result.T_aq, query.K, prompt, title_lines=[result.summary()],
+                T_aq_gt=T_gt))
+            if model_points is not None and T_m2c_anchor is not None:
+                T_m2c_query = result.T_aq @ np.asarray(T_m2c_anchor)
+                viz.save_png(out / "model_at_pose.png",
+                             viz.overlay_coordinates(query.rgb, model_points, T_m2c_query, query.K))
+        write_json_atomic(out / "pose.json", info)
+
+    write_file_set(out_dir, OUTPUT_FILES, write, commit_name="pose.json")
+    return Path(out_dir)

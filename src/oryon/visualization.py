@@ -192,7 +192,9 @@ def _stack_rows(rows: Sequence[np.ndarray], gap: int = 6, value: int = 255) -> n
     return np.concatenate(parts, axis=0)
 
 
-def _hstack(images: Sequence[np.ndarray], gap: int = 0, value: int = 255) -> np.ndarray:
+def side_by_side(images: Sequence[np.ndarray], gap: int = 0, value: int = 255) -> np.ndarray:
+    """RGB images of any sizes in one row, top-aligned; shorter ones are padded with black below and
+    `gap` columns of `value` separate them. Returns (max H, sum W + gaps, 3) uint8."""
     height = max(im.shape[0] for im in images)
     parts = []
     for i, im in enumerate(images):
@@ -236,7 +238,7 @@ def draw_matches(rgb_a: np.ndarray, rgb_q: np.ndarray, uv_a: np.ndarray, uv_q: n
         if mask is not None:
             m = _check_mask(mask, img.shape[:2], name)
             cv2.drawContours(img, _contours(m), -1, color, thickness=max(1, thickness + 1), lineType=cv2.LINE_AA)
-    canvas = _hstack([a, q])
+    canvas = side_by_side([a, q])
     offset = np.array([rgb_a.shape[1], 0.0])
     keep = subsample_indices(len(uv_a), max_lines)
     radius = (thickness + 1) << _SUBPIXEL_BITS
@@ -436,14 +438,14 @@ def pose_panel(anchor_rgb: np.ndarray, query_rgb: np.ndarray, mask_a: np.ndarray
         mask_q = _check_mask(mask_q, q.shape[:2], "query mask")
         q = overlay_mask(q, mask_q, MASK_Q_COLOR, 0.5)
     n_in = len(uv_a) if inliers is None else int(np.count_nonzero(inliers))
-    masks_row = _hstack([_label(a.copy(), "anchor A + mask"), _label(q.copy(), "query Q + mask")], gap=4)
+    masks_row = side_by_side([_label(a.copy(), "anchor A + mask"), _label(q.copy(), "query Q + mask")], gap=4)
     matches = draw_matches(_dim(anchor_rgb), _dim(query_rgb), uv_a, uv_q, inliers, max_lines, mask_a, mask_q)
     shown = min(len(uv_a), max_lines)
     matches = _label(matches, f"matches: {n_in} inliers / {len(uv_a)}" + (f" ({shown} drawn)" if shown < len(uv_a) else ""))
     poses = [_pose_view(query_rgb, points, T_aq, K_q, "estimate T_aq", point_radius, mask_q)]
     if T_aq_gt is not None:
         poses.append(_pose_view(query_rgb, points, T_aq_gt, K_q, "ground truth", point_radius, mask_q))
-    pose_row = _hstack(poses, gap=4)
+    pose_row = side_by_side(poses, gap=4)
     width = max(masks_row.shape[1], matches.shape[1], pose_row.shape[1])
     header = _text_block([f'prompt: "{prompt}"', *title_lines], width, _font_scale(width), bold_first=True)
     return _stack_rows([header, masks_row, matches, pose_row])
