@@ -108,7 +108,7 @@ def test_corrupt_rgb(files, capsys):
 
 
 @pytest.mark.parametrize("override, message", [
-    ("registration.solver=magic", "unknown registration solver"),
+    ("registration.solver=magic", "choose one of spectral, ransac"),
     ("matching.max_matches=many", "bad value"),
     ("matching.nope=1", "unknown config key"),
     ("no_equals_sign", "key=value"),

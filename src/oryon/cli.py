@@ -117,6 +117,7 @@ def _model_for_picture(mesh_path, pose_path):
 
 
 def cmd_estimate(a) -> int:
+    from oryon.data.prompts import check_prompt
     from oryon.data.view import load_view
     from oryon.io import check_output_dir
     from oryon.pipeline import OryonPipeline, write_outputs
@@ -124,8 +125,7 @@ def cmd_estimate(a) -> int:
     check_output_dir(a.out)
     anchor = load_view(a.anchor_rgb, a.anchor_depth, a.anchor_intrinsics, a.anchor_depth_scale, name="anchor")
     query = load_view(a.query_rgb, a.query_depth, a.query_intrinsics, a.query_depth_scale, name="query")
-    if not a.prompt or not a.prompt.strip():
-        raise OryonInputError("the prompt is empty: name the object, e.g. --prompt 'red and white mug'")
+    check_prompt(a.prompt)
     model_points, T_m2c_anchor = _model_for_picture(a.model_mesh, a.model_pose_anchor)
     pipe = OryonPipeline.from_pretrained(a.model, overrides=a.overrides)
     result = pipe(anchor, query, a.prompt)
@@ -235,10 +235,30 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _one_line_warnings(command: str):
+    """Show Oryon's input warnings as one line each, like errors (other warnings keep Python's format)."""
+    import warnings
+
+    from oryon.errors import OryonWarning
+
+    default = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, OryonWarning):
+            print(f"oryon {command}: warning: {message}", file=sys.stderr)
+        else:
+            default(message, category, filename, lineno, file, line)
+    return show
+
+
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warnings(args.command)
+            return args.func(args)
     except OryonInputError as e:
         print(f"oryon {args.command}: error: {e}", file=sys.stderr)
         return 2

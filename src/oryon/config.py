@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from oryon.errors import OryonInputError
 from oryon.matching import MatchingConfig
 from oryon.registration import RegistrationConfig
+from oryon.settings import check_setting, setting, torch_device_problem, validate_settings
 
 
 @dataclass
@@ -31,20 +32,23 @@ class PipelineConfig:
     clip_weights: str | None = None
     swin_weights: str | None = None
     catseg_weights: str | None = None
-    device: str = "cpu"
-    mask_threshold: float = 0.5
-    min_mask_pixels: int = 20
-    min_inliers: int = 6
+    device: str = setting("cpu", check=torch_device_problem)
+    mask_threshold: float = setting(0.5, gt=0.0, lt=1.0)
+    min_mask_pixels: int = setting(20, ge=1)
+    min_inliers: int = setting(6, ge=3)  # a rigid transform needs 3 points
     matching: MatchingConfig = field(default_factory=MatchingConfig)
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+
+    def __post_init__(self) -> None:
+        validate_settings(self)
 
 
 def _convert(value: str, typ):
     origin = typing.get_origin(typ)
-    if typ is bool:
-        if value.lower() in ("1", "true", "yes", "on"):
+    if typ is bool:  # words only: a number for a switch is more likely a slip than a choice
+        if value.lower() in ("true", "yes", "on"):
             return True
-        if value.lower() in ("0", "false", "no", "off"):
+        if value.lower() in ("false", "no", "off"):
             return False
         raise ValueError(value)
     if typ in (int, float, str):
@@ -81,9 +85,12 @@ def apply_overrides(cfg, overrides: list[str]):
         if dataclasses.is_dataclass(hints[parts[-1]]):
             raise OryonInputError(f"{key!r} is a section: set its fields one by one, e.g. {key}.FIELD=VALUE")
         try:
-            setattr(target, parts[-1], _convert(value, hints[parts[-1]]))
+            converted = _convert(value, hints[parts[-1]])
         except (ValueError, json.JSONDecodeError):
-            raise OryonInputError(f"bad value {value!r} for {key}") from None
+            expected = "true or false" if hints[parts[-1]] is bool else str(hints[parts[-1]]).replace("<class '", "").rstrip("'>")
+            raise OryonInputError(f"bad value {value!r} for {key} (expected {expected})") from None
+        check_setting(key.strip(), converted, hints[parts[-1]], names[parts[-1]].metadata)
+        setattr(target, parts[-1], converted)
         if hasattr(target, "__post_init__"):  # re-run the section's own checks
             target.__post_init__()
     return cfg

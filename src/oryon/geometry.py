@@ -16,6 +16,9 @@ def make_K(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=np.float64)
 
 
+MAX_INTRINSIC_PX = 1e6  # beyond any real camera's focal length or image size in pixels
+
+
 def check_K(K: np.ndarray) -> np.ndarray:
     """Validate intrinsics: a finite (3, 3) upper-triangular matrix with positive focals."""
     K = np.asarray(K, dtype=np.float64)
@@ -25,6 +28,9 @@ def check_K(K: np.ndarray) -> np.ndarray:
         raise OryonInputError("intrinsics contain NaN or infinite values")
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise OryonInputError(f"focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
+    if max(K[0, 0], K[1, 1], abs(K[0, 2]), abs(K[1, 2])) > MAX_INTRINSIC_PX:
+        raise OryonInputError(f"intrinsics fx={K[0, 0]:g}, fy={K[1, 1]:g}, cx={K[0, 2]:g}, cy={K[1, 2]:g} px are "
+                              f"implausible (> {MAX_INTRINSIC_PX:g} px): give them in pixels")
     if abs(K[2, 2] - 1.0) > 1e-6 or np.any(np.abs(K[[1, 2, 2], [0, 0, 1]]) > 1e-9):
         raise OryonInputError("intrinsics must have the form [[fx,0,cx],[0,fy,cy],[0,0,1]]")
     if abs(K[0, 1]) > 1e-9:

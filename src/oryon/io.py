@@ -48,6 +48,8 @@ def read_json(path: str | Path):
             return json.load(f)
     except json.JSONDecodeError as e:
         raise OryonInputError(f"malformed JSON in {path}: {e}") from None
+    except RecursionError:
+        raise OryonInputError(f"JSON nested too deeply in {path}") from None
     except UnicodeDecodeError:
         raise OryonInputError(f"not a JSON text file: {path}") from None
 

@@ -12,6 +12,7 @@ import faiss
 import numpy as np
 
 from oryon.errors import OryonInputError
+from oryon.settings import setting, validate_settings
 from oryon.geometry import backproject_pixels
 
 
@@ -57,9 +58,12 @@ class Matches:
 class MatchingConfig:
     """Paper defaults: mu_t = 0.25 on dist = 0.5 (1 - cos), C = 500, one-way NN from A to Q."""
 
-    max_dist: float = 0.25
-    max_matches: int = 500
+    max_dist: float = setting(0.25, ge=0.0, le=1.0)
+    max_matches: int = setting(500, ge=1)
     mutual: bool = False
+
+    def __post_init__(self) -> None:
+        validate_settings(self)
 
 
 def _as_numpy(x) -> np.ndarray:

@@ -18,7 +18,8 @@ import numpy as np
 import torch
 
 from oryon.config import PipelineConfig, apply_overrides
-from oryon.data.view import View
+from oryon.data.prompts import check_prompt
+from oryon.data.view import View, depth_unit_hint
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject
 from oryon.matching import Matches, lift_matches, match_features
@@ -94,6 +95,10 @@ def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, 
         T, reason = None, f"too few inlier matches ({int(reg.inliers.sum())} < {cfg.min_inliers})"
     if reason and len(lifted) < len(matches):
         reason = f"{reason}; {len(matches) - len(lifted)} of {len(matches)} matches had no depth"
+    if reason:  # the likeliest cause of a failure on good masks: depth in another unit
+        hints = [f"{name}: {h}" for name, view, mask in (("anchor", anchor, mask_a), ("query", query, mask_q))
+                 if (h := depth_unit_hint(np.where(mask, view.depth, 0.0)))]
+        reason = "; ".join([reason, *hints])
     return PoseResult(T, mask_a, mask_q, lifted, reg.inliers, reg.confidence, reason, timings)
 
 
@@ -169,8 +174,7 @@ class OryonPipeline:
             (e.g. oracle masks in an evaluation).
         """
         anchor, query = anchor.validate("anchor"), query.validate("query")
-        if not prompt or not prompt.strip():
-            raise OryonInputError("the prompt is empty")
+        prompt = check_prompt(prompt)
         timings: dict = {}
         net, timings["network"] = self._network(anchor, query, prompt)
         grid_a, grid_q = net["prob_a"].shape, net["prob_q"].shape

@@ -44,13 +44,25 @@ def write_image_atomic(path: str | Path, image: np.ndarray) -> None:
     atomic_write(path, write)
 
 
+def _imread(path: str | Path) -> np.ndarray | None:
+    """cv2.imread that answers None for any unreadable file (OpenCV raises on some damaged ones)."""
+    try:
+        return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    except cv2.error:
+        return None
+
+
 def read_rgb(path: str | Path) -> np.ndarray:
     """(H, W, 3) uint8 RGB; gray images are repeated to three channels."""
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    img = _imread(path)
     if img is None:
         raise OryonInputError(f"cannot read image: {path}")
     if img.dtype == np.uint16:
         img = (img / 257).astype(np.uint8)
+    if img.dtype != np.uint8:
+        raise OryonInputError(f"RGB image must have 8 or 16 bits per channel, got {img.dtype}: {path}")
+    if img.ndim == 3 and img.shape[2] not in (3, 4):
+        raise OryonInputError(f"RGB image must have 1, 3 or 4 channels, got {img.shape[2]}: {path}")
     if img.ndim == 2:
         return np.repeat(img[:, :, None], 3, axis=2)
     if img.shape[2] == 4:
@@ -60,13 +72,15 @@ def read_rgb(path: str | Path) -> np.ndarray:
 
 def read_depth(path: str | Path, depth_scale: float = 1.0) -> np.ndarray:
     """(H, W) float32 depth in mm from a uint16 PNG (value x depth_scale = mm); 0 = missing."""
-    d = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    d = _imread(path)
     if d is None:
         raise OryonInputError(f"cannot read depth image: {path}")
     if d.ndim != 2:
         raise OryonInputError(f"depth image must be single-channel, got shape {d.shape}: {path}")
     if d.dtype.kind == "f":
         raise OryonInputError(f"depth image is floating point: store it as a uint16 PNG with a depth scale: {path}")
+    if d.dtype.itemsize == 1:  # 256 levels cannot hold a depth map: an 8-bit visualisation was saved
+        raise OryonInputError(f"depth image is 8-bit (a preview, not depth): give the 16-bit depth PNG: {path}")
     return d.astype(np.float32) * float(depth_scale)
 
 

@@ -68,3 +68,24 @@ def substitute_synonym(prompt: str, meta: dict, rng: np.random.Generator, p: flo
     if not pattern.search(prompt):
         return prompt
     return pattern.sub(synonyms[rng.integers(len(synonyms))], prompt, count=1)
+
+
+MAX_PROMPT_CHARS = 500  # CLIP reads 77 tokens; far longer text is a pasted file, not a description
+
+
+def check_prompt(prompt) -> str:
+    """A usable object description: non-empty text, valid Unicode, no control characters."""
+    if not isinstance(prompt, str):
+        raise OryonInputError(f"the prompt must be text, got {type(prompt).__name__}")
+    if not prompt.strip():
+        raise OryonInputError("the prompt is empty: name the object, e.g. --prompt 'red and white mug'")
+    try:
+        prompt.encode("utf-8")
+    except UnicodeEncodeError:
+        raise OryonInputError("the prompt is not valid UTF-8 text (check the terminal's encoding)") from None
+    if any(ord(ch) < 32 or 127 <= ord(ch) < 160 for ch in prompt):
+        raise OryonInputError("the prompt contains control characters: give plain text")
+    if len(prompt) > MAX_PROMPT_CHARS:
+        raise OryonInputError(f"the prompt has {len(prompt)} characters (at most {MAX_PROMPT_CHARS}): "
+                              "describe the object in a few words")
+    return prompt

@@ -14,6 +14,7 @@ from PIL import Image
 
 from oryon.data.rendering import Light, Renderer, object_masks
 from oryon.geometry import axis_angle_to_R, invert_T, look_at, make_K, make_T
+from oryon.settings import setting, validate_settings
 
 
 @dataclass
@@ -24,30 +25,33 @@ class SynthConfig:
     training) are the paper's, the scene ranges are ours.
     """
 
-    width: int = 640
-    height: int = 480
-    focal_px: tuple[float, float] = (570.0, 620.0)      # at 640 px width, scaled with `width`
-    views_per_scene: int = 8
-    objects_per_scene: tuple[int, int] = (3, 7)
-    cam_distance_mm: tuple[float, float] = (400.0, 1000.0)
-    cam_elevation_deg: tuple[float, float] = (15.0, 75.0)
-    cam_roll_deg: float = 5.0
-    layout_radius_mm: float = 260.0        # objects are placed within this disc around the table centre
-    min_gap_mm: float = 8.0                # between object footprints
-    table_size_mm: tuple[float, float] = (1600.0, 1000.0)
-    room_half_mm: float = 2000.0
-    texture_px: int = 512
+    width: int = setting(640, ge=32)
+    height: int = setting(480, ge=32)
+    focal_px: tuple[float, float] = setting((570.0, 620.0), gt=0.0, ordered=True)  # at 640 px width, scaled with `width`
+    views_per_scene: int = setting(8, ge=2)
+    objects_per_scene: tuple[int, int] = setting((3, 7), ge=1, ordered=True)
+    cam_distance_mm: tuple[float, float] = setting((400.0, 1000.0), gt=0.0, ordered=True)
+    cam_elevation_deg: tuple[float, float] = setting((15.0, 75.0), ge=0.0, le=90.0, ordered=True)
+    cam_roll_deg: float = setting(5.0, ge=0.0, le=180.0)
+    layout_radius_mm: float = setting(260.0, gt=0.0)  # objects are placed within this disc around the table centre
+    min_gap_mm: float = setting(8.0, ge=0.0)            # between object footprints
+    table_size_mm: tuple[float, float] = setting((1600.0, 1000.0), gt=0.0)
+    room_half_mm: float = setting(2000.0, gt=0.0)
+    texture_px: int = setting(512, ge=8)
     shadows: bool = True
-    mask_tol_mm: float = 1.0               # |object depth - scene depth| below this = visible
+    mask_tol_mm: float = setting(1.0, gt=0.0)           # |object depth - scene depth| below this = visible
     depth_noise: bool = False              # sensor-like noise and holes (off: exact GT depth)
-    depth_noise_std_mm: float = 1.5        # at 1 m, grows with z^2
-    depth_hole_fraction: float = 0.01
-    pairs_per_scene: int = 8               # scenes rendered ~ n_pairs / pairs_per_scene (at least min_scenes)
-    min_scenes: int = 4
-    min_matches_train: int = 100           # paper: training pairs need >= 100 GT matches
-    min_matches_test: int = 0
-    min_visib_fract: float = 0.3
-    min_px_visib: int = 300                # at 640 x 480, scaled with the image area
+    depth_noise_std_mm: float = setting(1.5, ge=0.0)    # at 1 m, grows with z^2
+    depth_hole_fraction: float = setting(0.01, ge=0.0, lt=1.0)
+    pairs_per_scene: int = setting(8, ge=1)             # scenes rendered ~ n_pairs / pairs_per_scene (at least min_scenes)
+    min_scenes: int = setting(4, ge=2)
+    min_matches_train: int = setting(100, ge=0)         # paper: training pairs need >= 100 GT matches
+    min_matches_test: int = setting(0, ge=0)
+    min_visib_fract: float = setting(0.3, ge=0.0, le=1.0)
+    min_px_visib: int = setting(300, ge=0)              # at 640 x 480, scaled with the image area
+
+    def __post_init__(self) -> None:
+        validate_settings(self)
 
 
 @dataclass

@@ -18,6 +18,7 @@ from tqdm import tqdm
 from oryon.config import PipelineConfig
 from oryon.data.bop import BopDataset, read_json, write_json_atomic
 from oryon.errors import OryonInputError
+from oryon.settings import setting, validate_settings
 
 METHODS = ("oryon", "sift", "xfeat", "gt-corr")
 PRIORS = ("predicted", "oracle")
@@ -29,20 +30,20 @@ class EvalConfig:
     """What to evaluate. `prior` is the mask that restricts matching (GT visible masks for `oracle`,
     Oryon's predicted masks for `predicted`); gt-corr always uses oracle masks."""
 
-    method: str = "oryon"
-    prior: str = "predicted"
+    method: str = setting("oryon", choices=METHODS)
+    prior: str = setting("predicted", choices=PRIORS)
     solver: str = "spectral"
-    prompt: str = "full"
+    prompt: str = setting("full", choices=PROMPTS)
     model: str = "lite"
-    limit: int | None = None
-    workers: int = 2
+    limit: int | None = setting(None, ge=1)
+    workers: int = setting(2, ge=1)
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
 
+    def __post_init__(self) -> None:
+        validate_settings(self)
+
     def validate(self) -> "EvalConfig":
-        for name, value, allowed in (("method", self.method, METHODS), ("prior", self.prior, PRIORS),
-                                     ("prompt", self.prompt, PROMPTS)):
-            if value not in allowed:
-                raise OryonInputError(f"unknown {name} {value!r}, choose one of {allowed}")
+        validate_settings(self)
         defaults = PipelineConfig()
         for name, top, inner, default in (("model", self.model, self.pipeline.model, defaults.model),
                                           ("solver", self.solver, self.pipeline.registration.solver,

@@ -131,7 +131,11 @@ def load_state_dict_file(path: str | Path) -> dict[str, Tensor]:
     if path.suffix == ".safetensors":
         from safetensors.torch import load_file
 
-        return load_file(str(path))
+        try:
+            return load_file(str(path))
+        except Exception as e:  # safetensors' own error types for a damaged header or body
+            raise OryonInputError(f"{path}: unreadable safetensors file, corrupt or truncated "
+                                  f"({(str(e).splitlines() or [type(e).__name__])[0]})") from None
     try:
         obj = torch.load(str(path), map_location="cpu", weights_only=True)
     except Exception as e:  # pickled objects other than tensors are refused on purpose

@@ -130,12 +130,19 @@ def read_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], ModelCon
     path = Path(path)
     if path.suffix != ".safetensors" or not path.is_file():
         raise OryonInputError(f"checkpoint must be an existing .safetensors file: {path}")
-    with safe_open(str(path), framework="pt") as f:
-        meta = f.metadata() or {}
-        if _META_KEY not in meta:
-            raise OryonInputError(f"{path}: not an Oryon checkpoint (no '{_META_KEY}' metadata)")
-        tensors = {k: f.get_tensor(k) for k in f.keys()}
-    return tensors, config_from_dict(json.loads(meta[_META_KEY]))
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = f.metadata() or {}
+            if _META_KEY not in meta:
+                raise OryonInputError(f"{path}: not an Oryon checkpoint (no '{_META_KEY}' metadata)")
+            tensors = {k: f.get_tensor(k) for k in f.keys()}
+        config = json.loads(meta[_META_KEY])
+    except OryonInputError:
+        raise
+    except Exception as e:  # safetensors raises its own error types for a damaged header or body
+        reason = (str(e).splitlines() or [type(e).__name__])[0]
+        raise OryonInputError(f"{path}: unreadable checkpoint, corrupt or truncated ({reason})") from None
+    return tensors, config_from_dict(config)
 
 
 def load_checkpoint(

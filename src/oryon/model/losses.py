@@ -22,16 +22,20 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from oryon.errors import OryonInputError
+from oryon.settings import setting, validate_settings
 
 
 @dataclass
 class LossConfig:
-    pos_margin: float = 0.2  # mu_P
-    neg_margin: float = 0.9  # mu_N
-    neg_radius: float = 5.0  # tau, output feature-map pixels
-    lambda_pos: float = 0.5
-    lambda_neg: float = 0.5
-    lambda_mask: float = 1.0
+    pos_margin: float = setting(0.2, ge=0.0, le=1.0)  # mu_P
+    neg_margin: float = setting(0.9, ge=0.0, le=1.0)  # mu_N
+    neg_radius: float = setting(5.0, ge=0.0)  # tau, output feature-map pixels
+    lambda_pos: float = setting(0.5, ge=0.0)
+    lambda_neg: float = setting(0.5, ge=0.0)
+    lambda_mask: float = setting(1.0, ge=0.0)
+
+    def __post_init__(self) -> None:
+        validate_settings(self)
 
 
 def feature_distance(a: Tensor, b: Tensor) -> Tensor:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from oryon.errors import OryonInputError
+from oryon.settings import setting, validate_settings
 from oryon.registration.icp import icp_refine
 from oryon.registration.ransac import ransac_kabsch
 from oryon.registration.result import RegistrationResult, confidence, residuals
@@ -30,24 +31,21 @@ class RegistrationConfig:
     localised to one 192 x 192 feature cell (~2.5-3.5 px, 3-5 mm at 0.5-1 m) plus depth noise.
     """
 
-    solver: str = "spectral"
-    inlier_threshold: float = 10.0
-    ransac_iterations: int = 5000
-    seed: int = 0
-    spectral_max_seeds: int = 100
-    spectral_k1: int = 30
-    spectral_k2: int = 20
-    confidence_saturation: int = 50
+    solver: str = setting("spectral", choices=SOLVERS)
+    inlier_threshold: float = setting(10.0, gt=0.0)
+    ransac_iterations: int = setting(5000, ge=1)
+    seed: int = setting(0, ge=0)
+    spectral_max_seeds: int = setting(100, ge=1)
+    spectral_k1: int = setting(30, ge=1)
+    spectral_k2: int = setting(20, ge=1)
+    confidence_saturation: int = setting(50, ge=1)
     icp: bool = False
-    icp_iterations: int = 30
-    icp_max_distance: float = 20.0
-    icp_trim_ratio: float = 0.8
+    icp_iterations: int = setting(30, ge=1)
+    icp_max_distance: float = setting(20.0, gt=0.0)
+    icp_trim_ratio: float = setting(0.8, gt=0.0, le=1.0)
 
     def __post_init__(self) -> None:
-        if self.solver not in SOLVERS:
-            raise OryonInputError(f"unknown registration solver {self.solver!r}, choose one of {SOLVERS}")
-        if self.inlier_threshold <= 0:
-            raise OryonInputError(f"inlier threshold must be positive, got {self.inlier_threshold}")
+        validate_settings(self)
 
 
 def register(

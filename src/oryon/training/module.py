@@ -34,6 +34,7 @@ import torch
 from torch import Tensor
 
 from oryon.errors import OryonInputError
+from oryon.settings import setting, validate_settings
 from oryon.model.encoders import EncodedImage
 from oryon.model.factory import config_to_dict, save_checkpoint
 from oryon.model.losses import LossConfig, OryonLoss
@@ -44,22 +45,28 @@ from oryon.model.oryon import OryonModel
 class OptimConfig:
     """Paper: Adam, lr 1e-4 -> 1e-5 with cosine annealing, weight decay 5e-4."""
 
-    lr: float = 1e-4
-    min_lr: float = 1e-5
-    weight_decay: float = 5e-4
+    lr: float = setting(1e-4, gt=0.0)
+    min_lr: float = setting(1e-5, ge=0.0)
+    weight_decay: float = setting(5e-4, ge=0.0)
+
+    def __post_init__(self) -> None:
+        validate_settings(self)
 
 
 @dataclass
 class AugmentConfig:
     """Each view is flipped / jittered independently (as in the authors' code)."""
 
-    hflip_prob: float = 0.5
-    vflip_prob: float = 0.5
-    jitter_prob: float = 0.5  # raw images only
-    brightness: float = 0.125
-    contrast: float = 0.5
-    saturation: float = 0.5
-    hue: float = 0.05
+    hflip_prob: float = setting(0.5, ge=0.0, le=1.0)
+    vflip_prob: float = setting(0.5, ge=0.0, le=1.0)
+    jitter_prob: float = setting(0.5, ge=0.0, le=1.0)  # raw images only
+    brightness: float = setting(0.125, ge=0.0)
+    contrast: float = setting(0.5, ge=0.0)
+    saturation: float = setting(0.5, ge=0.0)
+    hue: float = setting(0.05, ge=0.0, le=0.5)
+
+    def __post_init__(self) -> None:
+        validate_settings(self)
 
 
 def flip_view(sample: dict, view: str, horizontal: bool, vertical: bool) -> dict:

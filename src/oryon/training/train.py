@@ -17,8 +17,17 @@ import torch
 from oryon.data.bop import BopDataset, write_json_atomic
 from oryon.data.pairs import load_pairs, pairs_path
 from oryon.errors import OryonInputError
+from oryon.settings import setting, torch_device_problem, validate_settings
 from oryon.model.losses import LossConfig
 from oryon.training.module import AugmentConfig, OptimConfig
+
+
+PRECISIONS = ("32-true", "16-mixed", "bf16-mixed", "64-true", "bf16-true", "16-true")
+ACCELERATORS = ("auto", "cpu", "gpu", "cuda", "mps")
+
+
+def _accelerator_problem(name: str) -> str | None:
+    return torch_device_problem({"gpu": "cuda"}.get(name, name)) if name not in ("auto", "cpu") else None
 
 
 @dataclass
@@ -26,16 +35,16 @@ class TrainConfig:
     """Paper recipe: 20 epochs, batch 32, Adam 1e-4 -> 1e-5 cosine, wd 5e-4, lambda_P = lambda_N = 0.5,
     lambda_M = 1, flips + colour jitter. `limit` caps the number of training pairs."""
 
-    preset: str = "lite"
-    epochs: int = 20
-    batch_size: int = 32
-    num_matches: int = 256
-    limit: int | None = None
-    seed: int = 0
-    precision: str = "32-true"
-    accelerator: str = "auto"
+    preset: str = setting("lite", choices=("lite", "paper"))
+    epochs: int = setting(20, ge=1)
+    batch_size: int = setting(32, ge=1)
+    num_matches: int = setting(256, ge=1)
+    limit: int | None = setting(None, ge=1)
+    seed: int = setting(0, ge=0)
+    precision: str = setting("32-true", choices=PRECISIONS)
+    accelerator: str = setting("auto", choices=ACCELERATORS, check=_accelerator_problem)
     devices: str = "auto"
-    num_workers: int = 0
+    num_workers: int = setting(0, ge=0)
     cache_dir: str | None = None
     clip_weights: str | None = None
     swin_weights: str | None = None
@@ -43,6 +52,9 @@ class TrainConfig:
     optim: OptimConfig = field(default_factory=OptimConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
+
+    def __post_init__(self) -> None:
+        validate_settings(self)
 
 
 def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = None, split: str = "train",
