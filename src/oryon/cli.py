@@ -13,9 +13,9 @@ from pathlib import Path
 from oryon.errors import OryonInputError
 
 
-def _add_overrides(p: argparse.ArgumentParser) -> None:
+def _add_overrides(p: argparse.ArgumentParser, example: str = "registration.solver=ransac") -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config field, e.g. --set registration.solver=ransac (repeatable)")
+                   help=f"override a config field, e.g. --set {example} (repeatable)")
 
 
 def cmd_synth(a) -> int:
@@ -24,7 +24,8 @@ def cmd_synth(a) -> int:
     from oryon.config import apply_overrides
 
     cfg = apply_overrides(SynthConfig(), a.overrides)
-    summary = synthesize(a.out, a.split, a.pairs, a.seed, config=cfg, progress=True, models_from=a.models)
+    summary = synthesize(a.out, a.split, a.pairs, a.seed, config=cfg, progress=True, models_from=a.models,
+                         restart=a.restart)
     print(json.dumps(summary))
     return 0
 
@@ -72,8 +73,10 @@ def cmd_evaluate(a) -> int:
 
     cfg = apply_overrides(EvalConfig(method=a.method, prior=a.prior, solver=a.solver, prompt=a.prompt,
                                      model=a.model, limit=a.limit, workers=a.workers), a.overrides)
+    from oryon.evaluation.tables import results_table
+
     summary = evaluate(a.data, a.out, cfg, split=a.split)
-    print((Path(a.out) / "table.md").read_text())
+    print(results_table([summary]))
     print(json.dumps({k: summary[k] for k in ("n_pairs", "n_failed", "seconds_per_pair")}))
     return 0
 
@@ -151,7 +154,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--models", default=None,
                    help="a models folder to render (e.g. made with `oryon add-object`) instead of the catalogs")
-    _add_overrides(p)
+    p.add_argument("--restart", action="store_true",
+                   help="OUT's split was made with other arguments: delete its scenes and render again")
+    _add_overrides(p, "views_per_scene=4")
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("add-object", help="add your own mesh (OBJ / PLY / GLB) to a BOP models folder")
@@ -187,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", default="lite", choices=["lite", "paper"])
     p.add_argument("--split", default="train")
     p.add_argument("--epochs", type=int, default=20)
-    _add_overrides(p)
+    _add_overrides(p, "optim.lr=5e-5")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("evaluate", help="evaluate a method on a split's pair list (BOP metrics)")
@@ -202,7 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default="lite", help="preset name or checkpoint path")
     p.add_argument("--limit", type=int, default=None)
     p.add_argument("--workers", type=int, default=2)
-    _add_overrides(p)
+    _add_overrides(p, "pipeline.matching.max_matches=300")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("table", help="one results table (like the paper's Table 1) from several evaluate runs")

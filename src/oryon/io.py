@@ -117,3 +117,17 @@ def write_file_set(out_dir: str | Path, known_names: tuple[str, ...], write: Cal
         for leftover in staging.iterdir():
             os.remove(leftover)
         staging.rmdir()
+
+
+def files_digest(paths) -> str:
+    """SHA-256 over the names and bytes of files (missing ones count as absent): a content fingerprint
+    that stays the same when a folder is moved and changes when any of the files does."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for p in paths:
+        p = Path(p)
+        h.update(p.name.encode() + b"\0")
+        h.update(p.read_bytes() if p.is_file() else b"<absent>")
+        h.update(b"\0")
+    return h.hexdigest()

@@ -6,7 +6,8 @@ Layout written:
                                         scene_gt.json, scene_gt_info.json, scene_meta.json
     OUT/pairs/<split>.json              the pair list
 
-Resumable: each scene is written into a hidden temp folder and renamed when complete; complete scenes
+Resumable: OUT/synth-<split>.json records the arguments the split is made with (a rerun with other
+ones is refused, or restarts with `restart=True`); each scene is written into a hidden temp folder and renamed when complete; complete scenes
 are skipped on restart and half-written ones discarded. Every scene depends only on (seed, split, scene id).
 """
 from __future__ import annotations
@@ -16,6 +17,7 @@ import math
 import shutil
 import time
 import zlib
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +28,7 @@ from oryon.data.pairs import load_pairs, pair_summary, pairs_path, sample_pairs,
 from oryon.data.rendering import Renderer
 from oryon.data.scenes import SynthConfig, render_scene, sample_scene, scene_object_ids
 from oryon.errors import OryonInputError
+from oryon.io import check_output_dir, files_digest, write_json_atomic
 
 SPLITS = ("train", "test")
 DEPTH_SCALE = 0.1  # mm per depth PNG unit
@@ -110,13 +113,52 @@ def render_split_scenes(out_dir: Path, split: str, scene_ids, seed: int, config:
     return render_s, frames
 
 
+def _fingerprint(split: str, seed: int, config: SynthConfig, asset_config: AssetConfig,
+                 models_from: str | Path | None) -> dict:
+    """What the scenes of a split depend on (not the number of pairs: more pairs only add scenes)."""
+    if models_from is None:
+        models = {"catalogs": asdict(asset_config)}
+    else:
+        src = Path(models_from)
+        if not (src / "objects.json").is_file():
+            raise OryonInputError(f"{src} is not a models folder (no objects.json): make one with `oryon add-object`")
+        models = {"folder": files_digest([src / "objects.json", src / "models_info.json"])}
+    return json.loads(json.dumps({"split": split, "seed": seed, "config": asdict(config), "models": models}))
+
+
+def _claim_folder(out_dir: Path, split: str, fingerprint: dict, restart: bool) -> None:
+    """Refuse (or, with `restart`, wipe) a split made with other arguments; record this run's arguments.
+
+    OUT/synth-<split>.json holds the fingerprint. The models folder is shared by both splits, so other
+    models than those of the other split are refused even with `restart`.
+    """
+    stamp, split_dir = out_dir / f"synth-{split}.json", out_dir / split
+    for other in out_dir.glob("synth-*.json"):
+        if other != stamp and bop.read_json(other).get("models") != fingerprint["models"]:
+            raise OryonInputError(f"{out_dir} holds a {bop.read_json(other).get('split')} split made with other "
+                                  "models: use another folder")
+    old = bop.read_json(stamp) if stamp.is_file() else None
+    made_elsewhere = old is None and split_dir.is_dir() and any(split_dir.iterdir())
+    if (old is not None and old != fingerprint) or made_elsewhere:
+        if not restart:
+            what = ("scenes of unknown arguments" if made_elsewhere else
+                    "scenes made with other " + ", ".join(k for k in fingerprint if old.get(k) != fingerprint[k]))
+            raise OryonInputError(f"{out_dir} holds {split} {what}: use another folder, or --restart to delete "
+                                  f"its {split} scenes and render them again")
+        shutil.rmtree(split_dir, ignore_errors=True)
+        pairs_path(out_dir, split).unlink(missing_ok=True)
+    write_json_atomic(stamp, fingerprint)
+
+
 def synthesize(out_dir: str | Path, split: str, n_pairs: int, seed: int = 0, config: SynthConfig = SynthConfig(),
                progress: bool = True, asset_config: AssetConfig = AssetConfig(),
-               models_from: str | Path | None = None) -> dict:
+               models_from: str | Path | None = None, restart: bool = False) -> dict:
     """Render scenes of `split`'s objects until `n_pairs` pairs can be sampled; write BOP data + pairs.
 
     Args:
         models_from: an imported models folder to use (e.g. with user meshes) instead of the catalogs.
+        restart: a folder whose `split` was made with other arguments is wiped and rendered again
+            (without it, such a folder is refused: resuming would mix two datasets).
     Returns a summary: scenes, images, pairs, objects, seconds, frames/s.
     """
     if split not in SPLITS:
@@ -125,6 +167,8 @@ def synthesize(out_dir: str | Path, split: str, n_pairs: int, seed: int = 0, con
         raise OryonInputError(f"the number of pairs must be positive, got {n_pairs}")
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
+    check_output_dir(out_dir, "the output folder")
+    _claim_folder(out_dir, split, _fingerprint(split, seed, config, asset_config, models_from), restart)
     if models_from is None:
         models_dir = prepare_models(out_dir, asset_config, progress=progress)
     else:

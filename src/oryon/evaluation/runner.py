@@ -16,8 +16,9 @@ import numpy as np
 from tqdm import tqdm
 
 from oryon.config import PipelineConfig
-from oryon.data.bop import BopDataset, read_json, write_json_atomic
-from oryon.errors import OryonInputError
+from oryon.data.bop import BopDataset, read_json, scene_dir, write_json_atomic
+from oryon.errors import OryonInputError, warn
+from oryon.io import check_output_dir, files_digest
 from oryon.settings import setting, validate_settings
 
 METHODS = ("oryon", "sift", "xfeat", "gt-corr")
@@ -168,6 +169,44 @@ def _pair_file(out: Path, pair) -> Path:
     return out / "pairs" / f"{pair.pair_id:06d}.json"
 
 
+def _dataset_digest(ds: BopDataset, pairs_file: Path) -> str:
+    """Fingerprint of what the pairs are scored on: the models' info and the GT and cameras of every
+    scene the pair list uses (cheap: JSON files only)."""
+    from oryon.data.pairs import load_pairs
+
+    scenes = sorted({s for p in load_pairs(pairs_file) for s in (p.scene_a, p.scene_q)})
+    files = [ds.models_dir / "models_info.json"]
+    for sid in scenes:
+        folder = scene_dir(ds.root, ds.split, sid)
+        files += [folder / "scene_gt.json", folder / "scene_camera.json"]
+    return files_digest(files)
+
+
+def _reusable(path: Path, pair) -> bool:
+    """True when a per-pair result from an earlier run is complete; a damaged one is removed (with a
+    warning) so that it is computed again."""
+    if not path.is_file():
+        return False
+    try:
+        record = read_json(path)
+        ok = isinstance(record, dict) and record.get("pair_id") == pair.pair_id and isinstance(record.get("timings"), dict)
+    except OryonInputError:
+        ok = False
+    if not ok:
+        warn(f"{path} is damaged: computing this pair again")
+        path.unlink()
+    return ok
+
+
+def _fuller_summary(out: Path, n_pairs: int) -> int | None:
+    """The pair count of an existing summary.json covering more pairs than this run, else None."""
+    try:
+        n_old = read_json(out / "summary.json").get("n_pairs", 0) if (out / "summary.json").is_file() else 0
+    except (OryonInputError, AttributeError):
+        return None
+    return int(n_old) if isinstance(n_old, int) and n_old > n_pairs else None
+
+
 def evaluate(data_root: str | Path, out_dir: str | Path, cfg: EvalConfig | None = None, split: str = "test",
              pairs_file: str | Path | None = None, progress: bool = True) -> dict:
     """Evaluate `cfg.method` on the pairs of `split` and write per-pair JSONs, summary, table and plots."""
@@ -182,14 +221,18 @@ def evaluate(data_root: str | Path, out_dir: str | Path, cfg: EvalConfig | None 
     if not pairs_file.is_file():
         raise OryonInputError(f"no pair list {pairs_file}: make one with `oryon synth` or oryon.data.pairs.save_pairs")
     pairs = load_pairs(pairs_file)[: cfg.limit]
-    BopDataset(data_root, split)  # fail early on a wrong dataset path
+    ds = BopDataset(data_root, split)  # fail early on a wrong dataset path
+    check_output_dir(out)
     (out / "pairs").mkdir(parents=True, exist_ok=True)
-    run_id = {"config": {k: v for k, v in asdict(cfg).items() if k not in ("limit", "workers")},
-              "data": str(data_root.resolve()), "split": split, "pairs_file": str(pairs_file.resolve())}
-    if (out / "config.json").is_file() and read_json(out / "config.json") != run_id:
-        raise OryonInputError(f"{out} holds results of another configuration or dataset: use another --out")
+    run_id = {"config": {k: v for k, v in asdict(cfg).items() if k not in ("limit", "workers")}, "split": split,
+              "pairs_sha256": files_digest([pairs_file]), "data_sha256": _dataset_digest(ds, pairs_file)}
+    if (out / "config.json").is_file():
+        old = read_json(out / "config.json")
+        if old != run_id:
+            what = [k for k in run_id if not isinstance(old, dict) or old.get(k) != run_id[k]]
+            raise OryonInputError(f"{out} holds results of another {', '.join(what)}: use another --out")
     write_json_atomic(out / "config.json", run_id)
-    todo = [(p, str(_pair_file(out, p))) for p in pairs if not _pair_file(out, p).is_file()]
+    todo = [(p, str(_pair_file(out, p))) for p in pairs if not _reusable(_pair_file(out, p), p)]
 
     t0 = time.perf_counter()
     workers = max(1, min(cfg.workers, len(todo)))
@@ -215,6 +258,10 @@ def evaluate(data_root: str | Path, out_dir: str | Path, cfg: EvalConfig | None 
     summary["seconds_per_stage"] = {k: float(np.mean([r["timings"].get(k, 0.0) for r in per_pair])) for k in stage_keys}
     summary["wall_seconds_this_run"] = elapsed
     summary |= cfg.table_row()
+    fuller = _fuller_summary(out, len(pairs))
+    if fuller:  # a --limit run over a finished one: report, but keep the complete results on disk
+        warn(f"kept {out / 'summary.json'} of {fuller} pairs; this run's {len(pairs)} pairs are not saved as summary")
+        return summary
     write_json_atomic(out / "summary.json", summary)
     (out / "table.md").write_text(results_table([summary]))
     sensitivity_plots(per_pair, out)

@@ -1,7 +1,8 @@
 """`oryon train`: fusion + decoder on cached frozen-encoder features, with Lightning.
 
-Resumable: Lightning's ``OUT/last.ckpt`` (written every 50 steps and when training ends) is picked up
-when the same command runs again. The result
+Resumable: Lightning's ``OUT/last.ckpt`` (written every ``checkpoint_seconds``, on Ctrl-C and when
+training ends) is picked up when the same command runs again; ``OUT/train_settings.json`` records the
+settings the weights are trained with, and a rerun with other ones is refused. The result
 is ``OUT/oryon-<preset>.safetensors`` (trainable weights + model config) and ``OUT/train_log.json``.
 Multi-GPU works through Lightning's DDP with no code change (``--set devices=4``).
 """
@@ -10,15 +11,17 @@ from __future__ import annotations
 import json
 import time
 from dataclasses import asdict, dataclass, field
+from datetime import timedelta
 from pathlib import Path
 
 import torch
 
-from oryon.data.bop import BopDataset, write_json_atomic
+from oryon.data.bop import BopDataset, read_json, write_json_atomic
 from oryon.data.pairs import load_pairs, pairs_path
 from oryon.errors import OryonInputError
-from oryon.settings import setting, torch_device_problem, validate_settings
+from oryon.io import check_output_dir, files_digest
 from oryon.model.losses import LossConfig
+from oryon.settings import setting, torch_device_problem, validate_settings
 from oryon.training.module import AugmentConfig, OptimConfig
 
 
@@ -45,6 +48,7 @@ class TrainConfig:
     accelerator: str = setting("auto", choices=ACCELERATORS, check=_accelerator_problem)
     devices: str = "auto"
     num_workers: int = setting(0, ge=0)
+    checkpoint_seconds: float = setting(300.0, gt=0.0)  # OUT/last.ckpt is refreshed this often (and on Ctrl-C)
     cache_dir: str | None = None
     clip_weights: str | None = None
     swin_weights: str | None = None
@@ -55,6 +59,32 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         validate_settings(self)
+
+
+# may change between runs of one training job: how long it runs and where it runs
+_RUN_ONLY = ("epochs", "num_workers", "cache_dir", "accelerator", "devices", "checkpoint_seconds")
+
+
+def _claim_run(out: Path, cfg: TrainConfig, data_root, split: str, plist: Path) -> dict:
+    """The settings the weights in OUT are trained with: recorded by the first run in
+    OUT/train_settings.json; a rerun (resume) with other ones is refused, since its weights would
+    come from a mix of both."""
+    settings = {"config": {k: v for k, v in asdict(cfg).items() if k not in _RUN_ONLY}, "split": split,
+                "pairs_sha256": files_digest([plist])}
+    settings = json.loads(json.dumps(settings))
+    stamp = out / "train_settings.json"
+    if stamp.is_file():
+        old = read_json(stamp)
+        if old != settings:
+            diff = [k for k in settings["config"] if not isinstance(old, dict) or
+                    old.get("config", {}).get(k) != settings["config"][k]]
+            diff += [k for k in ("split", "pairs_sha256") if not isinstance(old, dict) or old.get(k) != settings[k]]
+            raise OryonInputError(f"{out} holds a training run with other settings ({', '.join(diff)}): "
+                                  "use another --out, or the same settings to resume")
+    elif (out / "last.ckpt").is_file():
+        raise OryonInputError(f"{out} holds a checkpoint of unknown settings: use another --out")
+    write_json_atomic(stamp, settings)
+    return settings
 
 
 def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = None, split: str = "train",
@@ -68,11 +98,11 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
     from oryon.training.module import OryonLitModule
 
     cfg = cfg or TrainConfig()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = check_output_dir(out_dir)
     plist = pairs_path(data_root, split)
     if not plist.is_file():
         raise OryonInputError(f"no pair list {plist}: run `oryon synth {data_root} --split {split}` first")
+    settings = _claim_run(out, cfg, data_root, split, plist)
     ds = BopDataset(data_root, split)
     pairs = load_pairs(plist)[: cfg.limit]
     L.seed_everything(cfg.seed, verbose=False)
@@ -105,15 +135,24 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
         def on_train_epoch_start(self, trainer, pl_module):
             dataset.epoch = trainer.current_epoch
 
+    class _SaveOnInterrupt(L.Callback):
+        """Ctrl-C: save OUT/last.ckpt where training stopped, so that the rerun continues from there."""
+
+        def on_exception(self, trainer, pl_module, exception):
+            if isinstance(exception, KeyboardInterrupt):
+                trainer.save_checkpoint(resume)
+
     epoch_seed = _EpochSeed()
+    resume = out / "last.ckpt"
     lit = OryonLitModule(model, cfg.loss, cfg.optim)
     trainer = L.Trainer(
         default_root_dir=out, max_epochs=cfg.epochs, precision=cfg.precision, accelerator=cfg.accelerator,
         devices=cfg.devices, logger=L.pytorch.loggers.CSVLogger(out, name="logs"), log_every_n_steps=5,
-        callbacks=[ModelCheckpoint(dirpath=out, save_last=True, save_top_k=0, every_n_train_steps=50), epoch_seed],
+        callbacks=[ModelCheckpoint(dirpath=out, save_last=True, save_top_k=0,
+                                   train_time_interval=timedelta(seconds=cfg.checkpoint_seconds)),
+                   epoch_seed, _SaveOnInterrupt()],
         enable_progress_bar=progress, enable_model_summary=False,
     )
-    resume = out / "last.ckpt"
     t0 = time.perf_counter()
     try:
         trainer.fit(lit, loader, ckpt_path=str(resume) if resume.is_file() else None)
@@ -127,7 +166,8 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
     lit.export(ckpt)
     steps = trainer.global_step
     log = {
-        "config": asdict(cfg), "data": str(data_root), "split": split, "pairs": len(records),
+        "config": asdict(cfg), "trained_with": settings, "data": str(data_root), "split": split,
+        "pairs": len(records), "resumed_from_step": epoch_seed.start_step,
         "prepare_seconds": t_prepare, "fit_seconds_this_run": t_fit, "epochs": trainer.current_epoch,
         "steps": steps, "samples_per_second": (steps - epoch_seed.start_step) * cfg.batch_size / max(t_fit, 1e-9),
         "final_metrics": {k: float(v) for k, v in trainer.callback_metrics.items()},
