@@ -1,4 +1,4 @@
-"""`oryon` command line: synth, preview, stats, train, evaluate, estimate, demo.
+"""`oryon` command line: synth, preview, stats, train, evaluate, estimate, doctor, demo.
 
 Every sub-command turns bad input into one line on stderr and exit code 2; Ctrl-C exits with 130
 (long jobs resume where they stopped when run again).
@@ -143,6 +143,16 @@ def cmd_demo(a) -> int:
     return run_demo(a.out, model=a.model, overrides=a.overrides)
 
 
+def cmd_doctor(a) -> int:
+    from oryon.doctor import doctor
+
+    problems = doctor(a.path)
+    for line in problems:
+        print(f"- {line}")
+    print(f"{len(problems)} problem(s) found in {a.path}" if problems else f"no problem found in {a.path}")
+    return 1 if problems else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="oryon", description="Open-vocabulary object 6D pose estimation")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -231,6 +241,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="JSON pose of that mesh in the anchor (4x4, or BOP cam_R_m2c / cam_t_m2c)")
     _add_overrides(p)
     p.set_defaults(func=cmd_estimate)
+
+    p = sub.add_parser("doctor", help="check a dataset or an input set (anchor_*/query_* files): every problem, with its fix")
+    p.add_argument("path")
+    p.set_defaults(func=cmd_doctor)
 
     p = sub.add_parser("demo", help="run the full pipeline on the bundled example pair")
     p.add_argument("--out", default="oryon-demo")

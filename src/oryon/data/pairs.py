@@ -45,8 +45,8 @@ def save_pairs(path: str | Path, pairs: list[Pair]) -> None:
 
 def load_pairs(path: str | Path) -> list[Pair]:
     data = read_json(path)
-    rows = data["pairs"] if isinstance(data, dict) else data
     try:
+        rows = data["pairs"] if isinstance(data, dict) else data
         return [Pair(**{**r, "T_aq": np.asarray(r["T_aq"], dtype=np.float64).reshape(4, 4)}) for r in rows]
     except (TypeError, KeyError, ValueError) as err:
         raise OryonInputError(f"malformed pair list {path}: {err}") from None
