@@ -153,8 +153,15 @@ def cmd_doctor(a) -> int:
     return 1 if problems else 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """Usage errors in one line too (argparse prints the whole usage first)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="oryon", description="Open-vocabulary object 6D pose estimation")
+    ap = _Parser(prog="oryon", description="Open-vocabulary object 6D pose estimation")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("synth", help="render a two-scene RGB-D benchmark in BOP format")
@@ -273,7 +280,10 @@ def _one_line_warnings(command: str):
 def main(argv: list[str] | None = None) -> int:
     import warnings
 
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:  # usage error (already printed in one line) or --help
+        return e.code if isinstance(e.code, int) else 2
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _one_line_warnings(args.command)
