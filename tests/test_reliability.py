@@ -205,6 +205,8 @@ ESTIMATE = {
     "empty checkpoint": (lambda d: {"--model": _w(d / "e.safetensors", b"")}, [], "corrupt or truncated"),
     "pickle as checkpoint": (lambda d: {"--model": _w(d / "p.pt", b"\x80\x04K\x01.")}, [],
                              "must be an existing .safetensors"),
+    "checkpoint setting corrupt": (lambda d: {"--set": f"checkpoint={_truncated_checkpoint(d)}"}, [],
+                                   "corrupt or truncated"),
     "device cuda": (lambda d: {}, ["device=cuda:7"], "device"),
     "device nonsense": (lambda d: {}, ["device=banana"], "not a device"),
     "negative max_matches": (lambda d: {}, ["matching.max_matches=-1"], ">= 1"),
@@ -261,6 +263,8 @@ def _dataset_case(name):
                                                          "train", "--out", t / "o"], "malformed JSON"),
         "evaluate: pair list of numbers": (lambda D, M, t: ["evaluate", _copy(D, t, "pairs/train.json", "[1, 2]"),
                                                             "--split", "train", "--out", t / "o"], "malformed pair list"),
+        "evaluate: truncated checkpoint": (lambda D, M, t: ["evaluate", D, "--split", "train", "--out", t / "o",
+                                                            "--model", _truncated_checkpoint(t)], "corrupt or truncated"),
         "evaluate: pair list dict": (lambda D, M, t: ["evaluate", _copy(D, t, "pairs/train.json", '{"x": 1}'),
                                                       "--split", "train", "--out", t / "o"], "malformed pair list"),
         "synth: zero pairs": (lambda D, M, t: ["synth", t / "s", "--pairs", "0"], "must be positive"),
@@ -275,6 +279,9 @@ def _dataset_case(name):
                                      "true or false"),
         "synth: fraction 2": (lambda D, M, t: ["synth", t / "s", "--models", M, "--set", "min_visib_fract=2"], "<= 1.0"),
         "synth: no models folder": (lambda D, M, t: ["synth", t / "s", "--models", t / "none"], "not a models folder"),
+        "synth: other models folder": (lambda D, M, t: ["synth", D, "--models", _other_models(M, t), *SYNTH_ARGS],
+                                       "other models"),
+        "synth: unknown split": (lambda D, M, t: ["synth", t / "s", "--split", "val"], "invalid choice"),
         "synth: out is a file": (lambda D, M, t: ["synth", _w(t / "f", "x"), "--models", M], "is a file"),
         "synth: other seed": (lambda D, M, t: ["synth", D, "--models", M, *SYNTH_ARGS, "--seed", "9"], "other seed"),
         "synth: other settings": (lambda D, M, t: ["synth", D, "--models", M, *SYNTH_ARGS, "--set", "shadows=false"],
@@ -291,6 +298,9 @@ def _dataset_case(name):
         "train: gpu that is not there": (lambda D, M, t: ["train", D, "--out", t / "o", "--set", "accelerator=cuda"]
                                          if not _has_cuda() else ["train", D, "--out", t / "o", "--set", "limit=0"],
                                          "CUDA" if not _has_cuda() else ">= 1"),
+        "train: unknown accelerator": (lambda D, M, t: ["train", D, "--out", t / "o", "--set", "accelerator=abacus"],
+                                       "choose one of"),
+        "train: out is a file": (lambda D, M, t: ["train", D, "--out", _w(t / "f", "x")], "is a file"),
         "train: out under a file": (lambda D, M, t: ["train", D, "--out", _w(t / "f", "x") / "o"], "lies under"),
         "train: resume with other settings": (lambda D, M, t: ["train", D, "--out", _trained_stamp(t), "--set",
                                                                "optim.lr=0.5"], "other settings"),
@@ -301,12 +311,14 @@ def _dataset_case(name):
 DATASET_CASES = ["evaluate: no such dataset", "evaluate: limit 0", "evaluate: workers 0", "evaluate: unknown method",
                  "evaluate: device cuda", "evaluate: mask_threshold 2", "evaluate: solver conflict",
                  "evaluate: out is a file", "evaluate: corrupt pair list", "evaluate: pair list of numbers",
-                 "evaluate: pair list dict", "synth: zero pairs", "synth: width 10", "synth: one view per scene",
+                 "evaluate: pair list dict", "evaluate: truncated checkpoint", "synth: zero pairs", "synth: width 10", "synth: one view per scene",
                  "synth: reversed range", "synth: short range", "synth: boolean as number", "synth: fraction 2",
-                 "synth: no models folder", "synth: out is a file", "synth: other seed", "synth: other settings",
+                 "synth: no models folder", "synth: other models folder", "synth: unknown split",
+                 "synth: out is a file", "synth: other seed", "synth: other settings",
                  "train: no pair list", "train: zero epochs", "train: batch 0", "train: negative lr",
                  "train: flip probability 1.5", "train: NaN margin", "train: unknown precision",
-                 "train: gpu that is not there", "train: out under a file", "train: resume with other settings",
+                 "train: gpu that is not there", "train: unknown accelerator", "train: out is a file",
+                 "train: out under a file", "train: resume with other settings",
                  "doctor: not a folder"]
 
 
@@ -321,6 +333,16 @@ def _copy(data: Path, tmp: Path, rel: str, content: str) -> Path:
     dst = tmp / "copy"
     shutil.copytree(data, dst)
     (dst / rel).write_text(content)
+    return dst
+
+
+def _other_models(models: Path, tmp: Path) -> Path:
+    """A copy of the models folder with one description changed."""
+    dst = tmp / "models2"
+    shutil.copytree(models, dst)
+    objects = json.loads((dst / "objects.json").read_text())
+    next(iter(objects.values()))["description"] = "large green box"
+    (dst / "objects.json").write_text(json.dumps(objects))
     return dst
 
 
@@ -345,7 +367,8 @@ def test_job_corpus(case, dataset, tmp_path, capsys):
     assert message in run_error(capsys, argv)
     assert files_under(data) == before  # the dataset is untouched
     out = tmp_path / "o"
-    assert not (out / "summary.json").exists() and not list(out.glob("*.safetensors"))
+    assert not (out / "summary.json").exists() and not (out / "config.json").exists()
+    assert not list(out.glob("*.safetensors")) and not (out / "train_settings.json").exists()
 
 
 def test_corpus_size():

@@ -130,15 +130,17 @@ TRAIN = ["--epochs", "2", "--set", "batch_size=1", "--set", "num_matches=16"]
 def trained(dataset, tmp_path_factory):
     data, _ = dataset
     out = tmp_path_factory.mktemp("train-ref")
-    assert main(["train", str(data), "--out", str(out), *TRAIN]) == 0
-    return json.loads((out / "train_log.json").read_text())
+    cache = tmp_path_factory.mktemp("feature-cache")  # shared: the encoders' outputs are computed once
+    assert main(["train", str(data), "--out", str(out), *TRAIN, "--set", f"cache_dir={cache}"]) == 0
+    return json.loads((out / "train_log.json").read_text()), cache
 
 
 @pytest.mark.parametrize("sig", SIGNALS, ids=lambda s: s.name)
 def test_train_resumes_from_the_saved_step(sig, dataset, trained, tmp_path):
     data, _ = dataset
+    trained, cache = trained
     out = tmp_path / "tr"
-    argv = ["train", data, "--out", out, *TRAIN]
+    argv = ["train", data, "--out", out, *TRAIN, "--set", f"cache_dir={cache}"]
     # checkpoint at every step, so that even SIGKILL finds a recent one
     code = interrupt_when(argv + ["--set", "checkpoint_seconds=0.001"], lambda: (out / "last.ckpt").is_file(), sig)
     assert code == expected_code(sig)

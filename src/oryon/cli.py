@@ -139,7 +139,9 @@ def cmd_estimate(a) -> int:
 
 def cmd_demo(a) -> int:
     from oryon.demo import run_demo
+    from oryon.io import check_output_dir
 
+    check_output_dir(a.out)
     return run_demo(a.out, model=a.model, overrides=a.overrides)
 
 

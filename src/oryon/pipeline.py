@@ -102,10 +102,24 @@ def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, 
     return PoseResult(T, mask_a, mask_q, lifted, reg.inliers, reg.confidence, reason, timings)
 
 
+def check_model_files(cfg: PipelineConfig) -> None:
+    """Fail fast, before any encoder is built or any output written, on an Oryon checkpoint file
+    (cfg.model or cfg.checkpoint) that is damaged or not ours."""
+    from oryon.model import list_presets
+    from oryon.model.factory import read_checkpoint
+    from oryon.model.pretrained import PRETRAINED
+
+    for path in (cfg.model if cfg.model not in list_presets() else None,
+                 cfg.checkpoint if cfg.checkpoint not in PRETRAINED else None):
+        if path is not None and Path(path).is_file():
+            read_checkpoint(path)
+
+
 def load_model(cfg: PipelineConfig):
     """The network named by cfg.model: a preset name or an Oryon checkpoint file."""
     from oryon.model import EncoderWeights, create_model, list_presets, load_checkpoint
 
+    check_model_files(cfg)
     weights = EncoderWeights(clip=cfg.clip_weights, swin=cfg.swin_weights, catseg=cfg.catseg_weights)
     if cfg.model in list_presets():
         checkpoint = cfg.checkpoint or ("oryon-lite" if cfg.model == "lite" else None)

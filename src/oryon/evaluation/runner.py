@@ -56,6 +56,11 @@ class EvalConfig:
         self.pipeline.registration.__post_init__()
         return self
 
+    @property
+    def needs_network(self) -> bool:
+        """Oryon's network runs for the oryon method and for predicted masks of the baselines."""
+        return self.method == "oryon" or self.prior == "predicted" and self.method != "gt-corr"
+
     def table_row(self) -> dict:
         """This experiment's labels for `results_table` (method, mask prior, solver)."""
         method = {"oryon": "Oryon", "sift": "SIFT", "xfeat": "XFeat+LighterGlue", "gt-corr": "GT corr."}[self.method]
@@ -75,9 +80,8 @@ class _Worker:
         self.cfg = cfg
         self.metrics_cfg = MetricsConfig()
         self.objects: dict = {}
-        needs_net = cfg.method == "oryon" or cfg.prior == "predicted" and cfg.method != "gt-corr"
         self.pipe = None
-        if needs_net:
+        if cfg.needs_network:
             from oryon.pipeline import OryonPipeline
 
             self.pipe = OryonPipeline.from_pretrained(cfg.model, cfg=cfg.pipeline)
@@ -223,6 +227,10 @@ def evaluate(data_root: str | Path, out_dir: str | Path, cfg: EvalConfig | None 
     pairs = load_pairs(pairs_file)[: cfg.limit]
     ds = BopDataset(data_root, split)  # fail early on a wrong dataset path
     check_output_dir(out)
+    if cfg.needs_network:
+        from oryon.pipeline import check_model_files
+
+        check_model_files(cfg.pipeline)
     (out / "pairs").mkdir(parents=True, exist_ok=True)
     run_id = {"config": {k: v for k, v in asdict(cfg).items() if k not in ("limit", "workers")}, "split": split,
               "pairs_sha256": files_digest([pairs_file]), "data_sha256": _dataset_digest(ds, pairs_file)}
