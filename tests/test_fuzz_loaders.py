@@ -92,3 +92,28 @@ def test_random_bytes_to_every_loader(tmp_path):
         _only_input_errors(lambda: load_view(path, good_depth, tmp_path / "k.json"))
         _only_input_errors(lambda: load_view(good_rgb, path, tmp_path / "k.json"))
     assert _until(SECONDS, step) > 20
+
+
+def test_damaged_checkpoints(tmp_path):
+    """Cut or bit-flipped checkpoints and random config metadata: an OryonInputError or a model."""
+    import torch
+    from safetensors.torch import save_file
+
+    from oryon.model import load_checkpoint
+    from oryon.model.pretrained import pretrained_path
+
+    rng = np.random.default_rng(2)
+    shipped = pretrained_path("oryon-lite").read_bytes()
+    path = tmp_path / "c.safetensors"
+
+    def step(n):
+        if n % 2:
+            data = bytearray(shipped[: 1 << 16])  # the header and the first tensors
+            for _ in range(int(rng.integers(1, 4))):
+                data[int(rng.integers(min(len(data), 4096)))] = int(rng.integers(256))
+            path.write_bytes(bytes(data[: int(rng.integers(0, len(data) + 1))]))
+        else:
+            meta = json.dumps(_random_json(rng), allow_nan=True)
+            save_file({"fusion.x": torch.zeros(1)}, str(path), metadata={"oryon_config": meta})
+        _only_input_errors(lambda: load_checkpoint(path, load_encoders=False))
+    assert _until(SECONDS, step) > 10

@@ -17,6 +17,7 @@ from oryon.model.decoder import DecoderConfig
 from oryon.model.encoders import EncoderConfig, EncoderWeights, build_encoders
 from oryon.model.fusion import FusionConfig
 from oryon.model.oryon import ModelConfig, OryonModel
+from oryon.settings import validate_settings
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 _META_KEY = "oryon_config"
@@ -27,6 +28,8 @@ def list_presets() -> list[str]:
 
 
 def _sub(cls, d: dict, where: str):
+    if not isinstance(d, dict):
+        raise OryonInputError(f"model config section {where!r} must be a JSON object, got {type(d).__name__}")
     names = {f.name for f in dataclasses.fields(cls)}
     bad = set(d) - names
     if bad:
@@ -35,15 +38,20 @@ def _sub(cls, d: dict, where: str):
 
 
 def config_from_dict(d: dict) -> ModelConfig:
+    """A ModelConfig from JSON data; unknown keys or values of the wrong type are input errors."""
+    if not isinstance(d, dict):
+        raise OryonInputError(f"a model config must be a JSON object, got {type(d).__name__}")
     bad = set(d) - {"name", "encoder", "fusion", "decoder"}
     if bad:
         raise OryonInputError(f"unknown model config keys: {', '.join(sorted(bad))}")
-    return ModelConfig(
+    cfg = ModelConfig(
         name=d.get("name", "custom"),
         encoder=_sub(EncoderConfig, d.get("encoder", {}), "encoder"),
         fusion=_sub(FusionConfig, d.get("fusion", {}), "fusion"),
         decoder=_sub(DecoderConfig, d.get("decoder", {}), "decoder"),
     )
+    validate_settings(cfg)  # the fields' types (a JSON file may hold anything)
+    return cfg
 
 
 def config_to_dict(cfg: ModelConfig) -> dict:
