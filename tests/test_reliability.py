@@ -439,3 +439,26 @@ def test_doctor_lists_every_problem(dataset, tmp_path, capsys):
     assert main(["doctor", str(inputs)]) == 1
     out = capsys.readouterr().out
     assert "8-bit" in out and "must be numbers" in out and "2 problem(s)" in out
+
+
+def test_preview_of_a_dataset_with_images_of_different_sizes(dataset, tmp_path):
+    data, _ = dataset
+    mixed = tmp_path / "mixed"
+    shutil.copytree(data, mixed)
+    for folder in ("rgb", "mask_visib"):  # scene 1 from a camera with half the resolution
+        for f in (mixed / "train" / "000001" / folder).iterdir():
+            img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
+            cv2.imwrite(str(f), cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_NEAREST))
+    assert main(["preview", str(mixed), "--split", "train", "--out", str(tmp_path / "p.png")]) == 0
+    assert cv2.imread(str(tmp_path / "p.png")) is not None
+
+
+def test_unwritable_out_is_refused_before_the_pipeline(files, tmp_path, capsys, monkeypatch):
+    import oryon.io
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+    monkeypatch.setattr(oryon.io.tempfile, "mkstemp", refuse)  # as root, chmod cannot make a folder read-only
+    monkeypatch.setattr("oryon.pipeline.OryonPipeline.from_pretrained",
+                        lambda *a, **k: pytest.fail("the pipeline must not be built"))
+    assert "is not writable: Permission denied" in run_error(capsys, estimate_args(files, tmp_path / "out"))

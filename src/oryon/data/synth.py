@@ -229,6 +229,8 @@ def preview(dataset_dir: str | Path, split: str, out_png: str | Path, n: int = 8
     """
     from PIL import Image, ImageDraw
 
+    from oryon.visualization import side_by_side
+
     ds = bop.BopDataset(dataset_dir, split)
     pp = pairs_path(dataset_dir, split)
     rows = []
@@ -236,7 +238,7 @@ def preview(dataset_dir: str | Path, split: str, out_png: str | Path, n: int = 8
         for p in load_pairs(pp)[:n]:
             tiles = [_overlay(ds.rgb(s, i), ds.mask_visib(s, i, g)) for s, i, g in
                      ((p.scene_a, p.im_a, p.gt_idx_a), (p.scene_q, p.im_q, p.gt_idx_q))]
-            rows.append((np.concatenate(tiles, axis=1), f"#{p.pair_id} obj {p.obj_id}: \"{p.prompt}\"  "
+            rows.append((side_by_side(tiles), f"#{p.pair_id} obj {p.obj_id}: \"{p.prompt}\"  "
                                                         f"({p.scene_a}/{p.im_a} -> {p.scene_q}/{p.im_q}, {p.n_matches} GT matches)"))
     else:
         palette = np.random.default_rng(0).integers(60, 255, (64, 3))
