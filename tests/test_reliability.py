@@ -462,3 +462,17 @@ def test_unwritable_out_is_refused_before_the_pipeline(files, tmp_path, capsys, 
     monkeypatch.setattr("oryon.pipeline.OryonPipeline.from_pretrained",
                         lambda *a, **k: pytest.fail("the pipeline must not be built"))
     assert "is not writable: Permission denied" in run_error(capsys, estimate_args(files, tmp_path / "out"))
+
+
+def test_synth_restart_renders_a_split_made_with_other_arguments_again(dataset, tmp_path, capsys):
+    data, models = dataset
+    copy = tmp_path / "copy"
+    shutil.copytree(data, copy)
+    argv = ["synth", str(copy), "--models", str(models), *SYNTH_ARGS, "--seed", "9"]
+    assert main(argv) == 2 and "other seed" in capsys.readouterr().err
+    assert main(argv + ["--restart"]) == 0
+    assert json.loads((copy / "synth-train.json").read_text())["seed"] == 9
+    assert main(argv) == 0  # now it resumes
+    from oryon.data.pairs import load_pairs
+
+    assert len(load_pairs(copy / "pairs" / "train.json")) == 4

@@ -132,20 +132,24 @@ def _claim_folder(out_dir: Path, split: str, fingerprint: dict, restart: bool) -
     OUT/synth-<split>.json holds the fingerprint. The models folder is shared by both splits, so other
     models than those of the other split are refused even with `restart`.
     """
-    stamp, split_dir = out_dir / f"synth-{split}.json", out_dir / split
+    def rendered(name: str) -> bool:
+        return (out_dir / name).is_dir() and any((out_dir / name).iterdir())
+
+    stamp = out_dir / f"synth-{split}.json"
     for other in out_dir.glob("synth-*.json"):
-        if other != stamp and bop.read_json(other).get("models") != fingerprint["models"]:
-            raise OryonInputError(f"{out_dir} holds a {bop.read_json(other).get('split')} split made with other "
-                                  "models: use another folder")
+        record = bop.read_json(other)
+        if isinstance(record, dict) and other != stamp and rendered(str(record.get("split"))) and record.get("models") != fingerprint["models"]:
+            raise OryonInputError(f"{out_dir} holds a {record.get('split')} split made with other models: "
+                                  "use another folder")
     old = bop.read_json(stamp) if stamp.is_file() else None
-    made_elsewhere = old is None and split_dir.is_dir() and any(split_dir.iterdir())
-    if (old is not None and old != fingerprint) or made_elsewhere:
+    if rendered(split) and old != fingerprint:
+        made_elsewhere = not isinstance(old, dict)
         if not restart:
             what = ("scenes of unknown arguments" if made_elsewhere else
                     "scenes made with other " + ", ".join(k for k in fingerprint if old.get(k) != fingerprint[k]))
             raise OryonInputError(f"{out_dir} holds {split} {what}: use another folder, or --restart to delete "
                                   f"its {split} scenes and render them again")
-        shutil.rmtree(split_dir, ignore_errors=True)
+        shutil.rmtree(out_dir / split, ignore_errors=True)
         pairs_path(out_dir, split).unlink(missing_ok=True)
     write_json_atomic(stamp, fingerprint)
 
