@@ -255,8 +255,8 @@ def _dataset_case(name):
                                                    "pipeline.device=cuda:7"], "device"),
         "evaluate: mask_threshold 2": (lambda D, M, t: ["evaluate", D, "--split", "train", "--out", t / "o", "--set",
                                                         "pipeline.mask_threshold=2"], "< 1.0"),
-        "evaluate: solver conflict": (lambda D, M, t: ["evaluate", D, "--split", "train", "--out", t / "o", "--set",
-                                                       "pipeline.registration.solver=ransac"], "conflicts"),
+        "evaluate: unknown solver": (lambda D, M, t: ["evaluate", D, "--split", "train", "--out", t / "o", "--set",
+                                                      "pipeline.registration.solver=magic"], "choose one of"),
         "evaluate: out is a file": (lambda D, M, t: ["evaluate", D, "--split", "train", "--out", _w(t / "f", "x")],
                                     "is a file"),
         "evaluate: corrupt pair list": (lambda D, M, t: ["evaluate", _copy(D, t, "pairs/train.json", "{"), "--split",
@@ -281,7 +281,7 @@ def _dataset_case(name):
         "synth: no models folder": (lambda D, M, t: ["synth", t / "s", "--models", t / "none"], "not a models folder"),
         "synth: other models folder": (lambda D, M, t: ["synth", D, "--models", _other_models(M, t), *SYNTH_ARGS],
                                        "other models"),
-        "synth: unknown split": (lambda D, M, t: ["synth", t / "s", "--split", "val"], "invalid choice"),
+        "synth: unknown split": (lambda D, M, t: ["synth", t / "s", "--split", "banana"], "invalid choice"),
         "synth: out is a file": (lambda D, M, t: ["synth", _w(t / "f", "x"), "--models", M], "is a file"),
         "synth: other seed": (lambda D, M, t: ["synth", D, "--models", M, *SYNTH_ARGS, "--seed", "9"], "other seed"),
         "synth: other settings": (lambda D, M, t: ["synth", D, "--models", M, *SYNTH_ARGS, "--set", "shadows=false"],
@@ -309,7 +309,7 @@ def _dataset_case(name):
 
 
 DATASET_CASES = ["evaluate: no such dataset", "evaluate: limit 0", "evaluate: workers 0", "evaluate: unknown method",
-                 "evaluate: device cuda", "evaluate: mask_threshold 2", "evaluate: solver conflict",
+                 "evaluate: device cuda", "evaluate: mask_threshold 2", "evaluate: unknown solver",
                  "evaluate: out is a file", "evaluate: corrupt pair list", "evaluate: pair list of numbers",
                  "evaluate: pair list dict", "evaluate: truncated checkpoint", "synth: zero pairs", "synth: width 10", "synth: one view per scene",
                  "synth: reversed range", "synth: short range", "synth: boolean as number", "synth: fraction 2",

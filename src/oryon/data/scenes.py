@@ -41,7 +41,7 @@ class SynthConfig:
     shadows: bool = True
     mask_tol_mm: float = setting(1.0, gt=0.0)           # |object depth - scene depth| below this = visible
     depth_noise: bool = False              # sensor-like noise and holes (off: exact GT depth)
-    depth_noise_std_mm: float = setting(1.5, ge=0.0)    # at 1 m, grows with z^2
+    depth_noise_std_mm: float = setting(4.0, ge=0.0)    # at 1 m, grows with z^2 (consumer RGB-D sensors: a few mm at 1 m)
     depth_hole_fraction: float = setting(0.01, ge=0.0, lt=1.0)
     pairs_per_scene: int = setting(8, ge=1)             # scenes rendered ~ n_pairs / pairs_per_scene (at least min_scenes)
     min_scenes: int = setting(4, ge=2)
