@@ -17,6 +17,7 @@ import numpy as np
 
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject, project
+from oryon.settings import setting, validate_settings
 
 
 @dataclass
@@ -33,22 +34,17 @@ class GeometricConfig:
         they are each other's nearest neighbour).
     """
 
-    voxel_fraction: float = 1 / 30
-    normal_radius: float = 2.0
-    feature_radius: float = 5.0
-    outlier_neighbours: int = 16
-    outlier_std: float = 2.0
-    visual_weight: float = 0.5
-    max_dist: float = 1.0
+    voxel_fraction: float = setting(1 / 30, gt=0.0, lt=1.0)
+    normal_radius: float = setting(2.0, gt=0.0)
+    feature_radius: float = setting(5.0, gt=0.0)
+    outlier_neighbours: int = setting(16, ge=0)
+    outlier_std: float = setting(2.0, gt=0.0)
+    visual_weight: float = setting(0.5, ge=0.0, le=1.0)
+    max_dist: float = setting(1.0, ge=0.0, le=1.0)
     mutual: bool = False
 
     def __post_init__(self) -> None:
-        if not 0 < self.voxel_fraction < 1:
-            raise OryonInputError(f"geometric.voxel_fraction must be in (0, 1), got {self.voxel_fraction}")
-        if self.normal_radius <= 0 or self.feature_radius <= 0:
-            raise OryonInputError("geometric.normal_radius and geometric.feature_radius must be positive")
-        if not 0 <= self.visual_weight <= 1:
-            raise OryonInputError(f"geometric.visual_weight must be in [0, 1], got {self.visual_weight}")
+        validate_settings(self)
 
 
 @dataclass

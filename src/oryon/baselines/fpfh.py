@@ -14,6 +14,7 @@ import numpy as np
 from oryon.descriptors import GeometricConfig, ObjectCloud, _o3d, object_clouds
 from oryon.matching import Matches
 from oryon.registration.result import RegistrationResult
+from oryon.settings import setting, validate_settings
 
 MIN_POINTS = 10
 
@@ -28,11 +29,14 @@ class FpfhBaselineConfig:
 
     geometric: GeometricConfig = field(default_factory=GeometricConfig)
     mutual_filter: bool = True
-    ransac_distance: float = 1.5
-    icp_distance: float = 0.8
-    ransac_iterations: int = 100000
-    ransac_confidence: float = 0.999
-    seed: int = 0
+    ransac_distance: float = setting(1.5, gt=0.0)
+    icp_distance: float = setting(0.8, gt=0.0)
+    ransac_iterations: int = setting(100000, ge=1)
+    ransac_confidence: float = setting(0.999, gt=0.0, lt=1.0)
+    seed: int = setting(0, ge=0)
+
+    def __post_init__(self) -> None:
+        validate_settings(self)
 
 
 def _pcd(cloud: ObjectCloud):
