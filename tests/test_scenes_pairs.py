@@ -207,7 +207,7 @@ def test_preview_and_stats(dataset, tmp_path):
     assert st["objects"] <= 4 and st["images"] == 3 * st["scenes"] and 0 < st["visib_fract_mean"] <= 1
     assert st["pairs"]["pairs"] == 6
     with pytest.raises(OryonInputError):
-        synth.synthesize(tmp_path, "val", 5)
+        synth.synthesize(tmp_path, "banana", 5)  # val became a split: test an unknown one
 
 
 def test_depth_noise_is_sensor_like():
