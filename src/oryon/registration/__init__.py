@@ -11,6 +11,7 @@ inliers, or by a small share of the matches, is not trusted.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,7 +22,7 @@ from oryon.registration.icp import icp_refine
 from oryon.registration.ransac import ransac_kabsch
 from oryon.registration.result import RegistrationResult, confidence, residuals
 from oryon.registration.spectral import spectral_registration
-from oryon.registration.verify import DepthEvidence, best_verified, consistency_score
+from oryon.registration.verify import DepthEvidence, best_verified, consistency_score, flipped_hypotheses
 
 SOLVERS = ("spectral", "ransac")
 
@@ -32,11 +33,19 @@ class RegistrationConfig:
 
     inlier_threshold = 10 mm: about 5% of a 100-300 mm tabletop object, and above the error of a match
     localised to one 192 x 192 feature cell (~2.5-3.5 px, 3-5 mm at 0.5-1 m) plus depth noise.
+    spacing_factor: for matches between sampled 3D points (spacing s mm, `Matches.spacing`), the inlier
+        threshold and verification tolerance are at least spacing_factor x s and the ICP distance twice that.
+    verify: choose among the solver's `verify_hypotheses` best hypotheses by depth consistency
+        (`oryon.registration.verify`): points within `verify_tolerance` mm of the observed surface count
+        for a pose, points in free space against it, with weight `free_space_weight`. The 180-degree flips
+        of the `verify_flips` best hypotheses join the candidates; with `icp`, every candidate is first
+        refined by a short ICP (`verify_icp_iterations` on `verify_icp_points` points per view).
     """
 
     solver: str = setting("spectral", choices=SOLVERS)
     inlier_threshold: float = setting(10.0, gt=0.0)
     ransac_iterations: int = setting(5000, ge=1)
+    ransac_edge_ratio: float = setting(0.9, gt=0.0, le=1.0)
     seed: int = setting(0, ge=0)
     spectral_max_seeds: int = setting(100, ge=1)
     spectral_k1: int = setting(30, ge=1)
@@ -46,13 +55,27 @@ class RegistrationConfig:
     icp_iterations: int = setting(30, ge=1)
     icp_max_distance: float = setting(20.0, gt=0.0)
     icp_trim_ratio: float = setting(0.8, gt=0.0, le=1.0)
+    spacing_factor: float = setting(1.5, ge=0.0)
     verify: bool = False
     verify_hypotheses: int = setting(10, ge=1)
     verify_tolerance: float = setting(10.0, gt=0.0)
     free_space_weight: float = setting(1.0, ge=0.0)
+    verify_flips: int = setting(3, ge=0)
+    verify_icp_iterations: int = setting(10, ge=1)
+    verify_icp_points: int = setting(500, ge=1)
 
     def __post_init__(self) -> None:
         validate_settings(self)
+
+
+def for_spacing(cfg: RegistrationConfig, spacing: float | None) -> RegistrationConfig:
+    """`cfg` with tolerances no tighter than the sampling step of the matched points (see spacing_factor)."""
+    if spacing is None:
+        return cfg
+    tol = cfg.spacing_factor * spacing
+    return dataclasses.replace(cfg, inlier_threshold=max(cfg.inlier_threshold, tol),
+                               verify_tolerance=max(cfg.verify_tolerance, tol),
+                               icp_max_distance=max(cfg.icp_max_distance, 2 * tol))
 
 
 def register(
@@ -77,7 +100,8 @@ def register(
     count = cfg.verify_hypotheses if cfg.verify else 1
     if cfg.solver == "ransac":
         result = ransac_kabsch(P_a, P_q, cfg.inlier_threshold, cfg.ransac_iterations, cfg.seed,
-                               saturation=cfg.confidence_saturation, num_hypotheses=count)
+                               saturation=cfg.confidence_saturation, num_hypotheses=count,
+                               edge_ratio=cfg.ransac_edge_ratio)
     else:
         result = spectral_registration(P_a, P_q, cfg.inlier_threshold, max_seeds=cfg.spectral_max_seeds,
                                        k1=cfg.spectral_k1, k2=cfg.spectral_k2,
@@ -86,8 +110,14 @@ def register(
         return result
     T, score = result.T, None
     if cfg.verify:
+        anchor, query = evidence
         hypotheses = result.hypotheses if result.hypotheses is not None else result.T[None]
-        best, scores = best_verified(hypotheses, *evidence, cfg.verify_tolerance, cfg.free_space_weight)
+        hypotheses = np.concatenate([hypotheses, flipped_hypotheses(hypotheses[: cfg.verify_flips], anchor.points)])
+        if cfg.icp:
+            src, dst = anchor.points[: cfg.verify_icp_points], query.points[: cfg.verify_icp_points]
+            hypotheses = np.stack([icp_refine(T, src, dst, cfg.verify_icp_iterations, cfg.icp_max_distance,
+                                              cfg.icp_trim_ratio, seed=cfg.seed) for T in hypotheses])
+        best, scores = best_verified(hypotheses, anchor, query, cfg.verify_tolerance, cfg.free_space_weight)
         T, score = hypotheses[best], scores[best]
     if cfg.icp:
         T_icp = icp_refine(T, cloud_a, cloud_q, cfg.icp_iterations, cfg.icp_max_distance, cfg.icp_trim_ratio,
