@@ -239,7 +239,9 @@ def evaluate(data_root: str | Path, out_dir: str | Path, cfg: EvalConfig | None 
 
         check_model_files(cfg.pipeline)
     (out / "pairs").mkdir(parents=True, exist_ok=True)
-    run_id = {"config": {k: v for k, v in asdict(cfg).items() if k not in ("limit", "workers")}, "split": split,
+    run_id = {"config": {k: v for k, v in asdict(cfg).items() if k not in ("limit", "workers")},
+              # where the dataset and pair list are (`oryon report` reads them) and what they hold
+              "data": str(data_root.resolve()), "split": split, "pairs_file": str(pairs_file.resolve()),
               "pairs_sha256": files_digest([pairs_file]), "data_sha256": _dataset_digest(ds, pairs_file)}
     if (out / "config.json").is_file():
         old = read_json(out / "config.json")
