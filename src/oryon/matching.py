@@ -12,6 +12,7 @@ import numpy as np
 
 from oryon.descriptors import GeometricConfig
 from oryon.errors import OryonInputError
+from oryon.settings import setting, validate_settings
 from oryon.geometry import backproject_pixels
 
 DESCRIPTORS = ("visual", "geometric", "fused")
@@ -82,15 +83,14 @@ class MatchingConfig:
     geometric: settings of the point descriptors and of their matching.
     """
 
-    max_dist: float = 0.25
-    max_matches: int = 500
+    max_dist: float = setting(0.25, ge=0.0, le=1.0)
+    max_matches: int = setting(500, ge=1)
     mutual: bool = False
-    descriptor: str = "geometric"
+    descriptor: str = setting("geometric", choices=DESCRIPTORS)
     geometric: GeometricConfig = field(default_factory=GeometricConfig)
 
     def __post_init__(self) -> None:
-        if self.descriptor not in DESCRIPTORS:
-            raise OryonInputError(f"unknown matching descriptor {self.descriptor!r}, choose one of {DESCRIPTORS}")
+        validate_settings(self)
 
 
 def _as_numpy(x) -> np.ndarray:

@@ -20,7 +20,8 @@ import torch
 
 from oryon.config import PipelineConfig, apply_overrides
 from oryon.data.images import resize_mask, write_mask
-from oryon.data.view import View
+from oryon.data.prompts import check_prompt
+from oryon.data.view import View, depth_unit_hint
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject
 from oryon.io import write_json_atomic
@@ -103,13 +104,31 @@ def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, 
         T, reason = None, f"too few inlier matches ({int(reg.inliers.sum())} < {cfg.min_inliers})"
     if reason and len(lifted) < len(matches):
         reason = f"{reason}; {len(matches) - len(lifted)} of {len(matches)} matches had no depth"
+    if reason:  # the likeliest cause of a failure on good masks: depth in another unit
+        hints = [f"{name}: {h}" for name, view, mask in (("anchor", anchor, mask_a), ("query", query, mask_q))
+                 if (h := depth_unit_hint(np.where(mask, view.depth, 0.0)))]
+        reason = "; ".join([reason, *hints])
     return PoseResult(T, mask_a, mask_q, lifted, reg.inliers, reg.confidence, reason, timings)
+
+
+def check_model_files(cfg: PipelineConfig) -> None:
+    """Fail fast, before any encoder is built or any output written, on an Oryon checkpoint file
+    (cfg.model or cfg.checkpoint) that is damaged or not ours."""
+    from oryon.model import list_presets
+    from oryon.model.factory import read_checkpoint
+    from oryon.model.pretrained import PRETRAINED
+
+    for path in (cfg.model if cfg.model not in list_presets() else None,
+                 cfg.checkpoint if cfg.checkpoint not in PRETRAINED else None):
+        if path is not None and Path(path).is_file():
+            read_checkpoint(path)
 
 
 def load_model(cfg: PipelineConfig):
     """The network named by cfg.model: a preset name or an Oryon checkpoint file."""
     from oryon.model import EncoderWeights, create_model, list_presets, load_checkpoint
 
+    check_model_files(cfg)
     weights = EncoderWeights(clip=cfg.clip_weights, swin=cfg.swin_weights, catseg=cfg.catseg_weights)
     if cfg.model in list_presets():
         checkpoint = cfg.checkpoint or ("oryon-lite" if cfg.model == "lite" else None)
@@ -188,8 +207,7 @@ class OryonPipeline:
             is not needed and does not run.
         """
         anchor, query = anchor.validate("anchor"), query.validate("query")
-        if not prompt or not prompt.strip():
-            raise OryonInputError("the prompt is empty")
+        prompt = check_prompt(prompt)
         timings: dict = {}
         descriptor = self.cfg.matching.descriptor
         net = None
@@ -229,37 +247,46 @@ class OryonPipeline:
         return match_points(desc[0], desc[1], cloud_a, cloud_q, mc)
 
 
+OUTPUT_FILES = ("pose.json", "mask_anchor.png", "mask_query.png", "masks.png", "matches.png", "pose.png",
+                "model_at_pose.png")
+
+
 def write_outputs(out_dir: str | Path, anchor: View, query: View, prompt: str, result: PoseResult,
                   model_points: np.ndarray | None = None, T_m2c_anchor: np.ndarray | None = None,
                   T_gt: np.ndarray | None = None) -> Path:
-    """Write pose.json, both masks and the pictures (masks, matches, pose) into out_dir.
+    """Write pose.json, both masks and the pictures (masks, matches, pose) into out_dir, as one set
+    (`oryon.io.write_file_set`: files of an earlier run are replaced, never mixed with these).
 
     model_points: optional (N, 3) surface points of the object model (mm) and T_m2c_anchor its (4, 4)
         pose in the anchor: the model, coloured by its 3D coordinates, is drawn in the query at
         T_aq @ T_m2c_anchor (as in the paper's figures).
     """
     from oryon import visualization as viz
+    from oryon.io import write_file_set
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     info = result.to_json() | {"prompt": prompt}
     if T_gt is not None:
         info["T_aq_gt"] = np.asarray(T_gt).tolist()
-    write_json_atomic(out / "pose.json", info)
-    write_mask(out / "mask_anchor.png", result.mask_a)
-    write_mask(out / "mask_query.png", result.mask_q)
-    viz.save_png(out / "masks.png", np.concatenate(
-        [viz.overlay_mask(anchor.rgb, result.mask_a), viz.overlay_mask(query.rgb, result.mask_q)], axis=1))
-    viz.save_png(out / "matches.png", viz.draw_matches(anchor.rgb, query.rgb, result.matches.uv_a,
-                                                       result.matches.uv_q, result.inliers,
-                                                       mask_a=result.mask_a, mask_q=result.mask_q))
-    if result.ok:
-        points_a = backproject(anchor.depth, anchor.K, result.mask_a)[0]
-        lines = [result.summary()]
-        viz.save_png(out / "pose.png", viz.pose_panel(
-            anchor.rgb, query.rgb, result.mask_a, result.mask_q, result.matches.uv_a, result.matches.uv_q,
-            result.inliers, points_a, result.T_aq, query.K, prompt, title_lines=lines, T_aq_gt=T_gt))
-        if model_points is not None and T_m2c_anchor is not None:
-            T_m2c_query = result.T_aq @ np.asarray(T_m2c_anchor)
-            viz.save_png(out / "model_at_pose.png", viz.overlay_coordinates(query.rgb, model_points, T_m2c_query, query.K))
-    return out
+
+    def write(out: Path) -> None:
+        write_mask(out / "mask_anchor.png", result.mask_a)
+        write_mask(out / "mask_query.png", result.mask_q)
+        viz.save_png(out / "masks.png", viz.side_by_side(
+            [viz.overlay_mask(anchor.rgb, result.mask_a), viz.overlay_mask(query.rgb, result.mask_q)]))
+        viz.save_png(out / "matches.png", viz.draw_matches(anchor.rgb, query.rgb, result.matches.uv_a,
+                                                           result.matches.uv_q, result.inliers,
+                                                           mask_a=result.mask_a, mask_q=result.mask_q))
+        if result.ok:
+            points_a = backproject(anchor.depth, anchor.K, result.mask_a)[0]
+            viz.save_png(out / "pose.png", viz.pose_panel(
+                anchor.rgb, query.rgb, result.mask_a, result.mask_q, result.matches.uv_a, result.matches.uv_q,
+                result.inliers, points_a, result.T_aq, query.K, prompt, title_lines=[result.summary()],
+                T_aq_gt=T_gt))
+            if model_points is not None and T_m2c_anchor is not None:
+                T_m2c_query = result.T_aq @ np.asarray(T_m2c_anchor)
+                viz.save_png(out / "model_at_pose.png",
+                             viz.overlay_coordinates(query.rgb, model_points, T_m2c_query, query.K))
+        write_json_atomic(out / "pose.json", info)
+
+    write_file_set(out_dir, OUTPUT_FILES, write, commit_name="pose.json")
+    return Path(out_dir)
