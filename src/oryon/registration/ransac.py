@@ -75,11 +75,14 @@ def ransac_kabsch(
     rng = np.random.default_rng(seed)
     n = len(P_a)
     best_Ts, best_scores, best_count, drawn = np.zeros((0, 4, 4)), np.zeros(0), 0, 0
+    any_shaped = False
     while drawn < iterations:
         count = min(_CHUNK, iterations - drawn)
         idx = _samples(rng, n, count)
         drawn += count
-        idx = idx[_non_degenerate(P_a, idx, 0.5 * threshold**2) & _edges_agree(P_a, P_q, idx, edge_ratio)]
+        shaped = _non_degenerate(P_a, idx, 0.5 * threshold**2)
+        any_shaped |= bool(shaped.any())
+        idx = idx[shaped & _edges_agree(P_a, P_q, idx, edge_ratio)]
         if len(idx) == 0:
             continue
         Ts = kabsch(P_a[idx], P_q[idx])
@@ -95,5 +98,8 @@ def ransac_kabsch(
         if w >= 1.0 or drawn >= np.log(1 - success_prob) / np.log(max(1 - w**3, 1e-12)):
             break
     if len(best_Ts) == 0:
-        return RegistrationResult.failure("all samples degenerate (collinear points)", n)
+        if not any_shaped:
+            return RegistrationResult.failure("all samples degenerate (collinear points)", n)
+        return RegistrationResult.failure("no consistent sample: the matched shapes disagree in every sampled "
+                                          "triangle (the masks may lie on different objects)", n)
     return finish(best_Ts, P_a, P_q, threshold, saturation)
