@@ -3,8 +3,10 @@
 # SIFT / XFeat with Oryon's predicted masks, and the paper's prompt ablation. Resumable.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# The paper's matching and registration (the defaults before shape matching): these tables keep it.
+PAPER="--set pipeline.matching.descriptor=visual --set pipeline.registration.verify=false --set pipeline.registration.icp=false"
 D=${DATA:-data/bench}; R=${RUNS:-runs/eval}; W=${WORKERS:-2}; M=${MODEL:-lite}
-ev() { .venv/bin/oryon evaluate "$D" --model "$M" --workers "$W" "$@"; }
+ev() { .venv/bin/oryon evaluate "$D" --model "$M" --workers "$W" $PAPER "$@"; }
 ev --method oryon --prior predicted --solver spectral --out $R/oryon-predicted-spectral
 ev --method oryon --prior oracle --solver spectral --out $R/oryon-oracle-spectral
 ev --method oryon --prior predicted --solver ransac --out $R/oryon-predicted-ransac
