@@ -32,6 +32,8 @@ class GeometricConfig:
     visual_weight: share w of the visual part in "fused" descriptors (cos = (1 - w) cos_fpfh + w cos_visual).
     max_dist, mutual: point matches are kept where dist = 0.5 (1 - cos) <= max_dist (and, if mutual, where
         they are each other's nearest neighbour).
+    max_matches: at most this many point matches, best first (more than the paper's 500 visual matches:
+        on the validation split 1000 gave RANSAC more correct ones to sample).
     """
 
     voxel_fraction: float = setting(1 / 30, gt=0.0, lt=1.0)
@@ -41,6 +43,7 @@ class GeometricConfig:
     outlier_std: float = setting(2.0, gt=0.0)
     visual_weight: float = setting(0.5, ge=0.0, le=1.0)
     max_dist: float = setting(1.0, ge=0.0, le=1.0)
+    max_matches: int = setting(1000, ge=1)
     mutual: bool = False
 
     def __post_init__(self) -> None:
