@@ -1,4 +1,4 @@
-"""`oryon` command line: synth, preview, stats, train, evaluate, estimate, demo.
+"""`oryon` command line: synth, preview, stats, train, evaluate, estimate, import-weights, demo.
 
 Every sub-command turns bad input into one line on stderr and exit code 2; Ctrl-C exits with 130
 (long jobs resume where they stopped when run again).
@@ -132,6 +132,20 @@ def cmd_estimate(a) -> int:
     return 0 if result.ok else 3
 
 
+def cmd_import_weights(a) -> int:
+    from oryon.model.official import import_official_checkpoint
+
+    out, w = import_official_checkpoint(a.checkpoint, a.out)
+    parts = [f"{len(w.heads)} fusion + decoder tensors"]
+    parts.append(f"{len(w.clip)} CLIP tensors (CAT-Seg's fine-tuned CLIP)" if w.clip else
+                 "no CLIP (give one with --set clip_weights=...)")
+    parts.append(f"{len(w.swin)} Swin-B guidance tensors" if w.swin else "no Swin (give one with --set swin_weights=...)")
+    ignored = f"; ignored {', '.join(f'{k} ({n})' for k, n in sorted(w.ignored.items()))}" if w.ignored else ""
+    print(f"wrote {out}: {', '.join(parts)}{ignored}")
+    print(f"run it with: oryon estimate ... --model paper --set checkpoint={out}")
+    return 0
+
+
 def cmd_demo(a) -> int:
     from oryon.demo import run_demo
 
@@ -224,6 +238,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="JSON pose of that mesh in the anchor (4x4, or BOP cam_R_m2c / cam_t_m2c)")
     _add_overrides(p)
     p.set_defaults(func=cmd_estimate)
+
+    p = sub.add_parser("import-weights", help="convert the authors' released checkpoint (oryon_best.zip) "
+                                             "into a paper-preset checkpoint")
+    p.add_argument("checkpoint", help="oryon_best.zip or the epoch=0019.ckpt inside it")
+    p.add_argument("--out", required=True, help="the .safetensors file to write")
+    p.set_defaults(func=cmd_import_weights)
 
     p = sub.add_parser("demo", help="run the full pipeline on the bundled example pair")
     p.add_argument("--out", default="oryon-demo")

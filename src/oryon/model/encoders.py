@@ -50,10 +50,14 @@ class EncoderConfig:
     """Which frozen encoders to build. Defaults: the paper (CLIP ViT-L/14-336 + Swin-B/384)."""
 
     kind: str = "clip_swin"  # "clip_swin" | "lite"
+    # clip_swin: every image is first resized (bilinear) to input_size x input_size, as the authors'
+    # data loader does (224); None = the encoders resize the image as it comes (lite)
+    input_size: int | None = 224
     image_size: int = 336  # square input of the visual encoder (CLIP 336, lite 384)
     stride: int = 14  # image_size / feature grid (CLIP patch size; 16 for lite)
-    image_model: str = "ViT-L-14-336"  # open_clip model name, or timm name for "lite"
-    text_model: str = "ViT-L-14-336"  # open_clip (same model) or "all-MiniLM-L6-v2"
+    # open_clip model name, or timm name for "lite"; OpenAI's CLIP (and CAT-Seg's fine-tuned copy) uses QuickGELU
+    image_model: str = "ViT-L-14-336-quickgelu"
+    text_model: str = "ViT-L-14-336-quickgelu"  # open_clip (same model) or "all-MiniLM-L6-v2"
     guidance_size: int = 384  # Swin input size (clip_swin only)
     # torchvision SwinTransformer arguments; defaults are swin_b
     swin: dict = field(
@@ -77,6 +81,10 @@ class EncoderWeights:
     swin: str | None = None
     catseg: str | None = None
     lite_backbone: str | None = None
+    # tensors already read, e.g. the CLIP / Swin of an imported authors' checkpoint (``oryon.model.official``);
+    # a file named above takes precedence
+    clip_state: dict[str, Tensor] | None = None
+    swin_state: dict[str, Tensor] | None = None
 
 
 @dataclass
@@ -113,11 +121,15 @@ def _check_images(images: Tensor) -> Tensor:
     return images
 
 
-def _prepare(images: Tensor, size: int, mean, std) -> Tensor:
-    x = F.interpolate(images, size=(size, size), mode="bicubic", align_corners=False).clamp(0, 1)
+def _normalise(x: Tensor, mean, std) -> Tensor:
     m = torch.tensor(mean, device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
     s = torch.tensor(std, device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
     return (x - m) / s
+
+
+def _prepare(images: Tensor, size: int, mean, std) -> Tensor:
+    x = F.interpolate(images, size=(size, size), mode="bicubic", align_corners=False).clamp(0, 1)
+    return _normalise(x, mean, std)
 
 
 def load_state_dict_file(path: str | Path) -> dict[str, Tensor]:
@@ -179,23 +191,51 @@ class TextEncoder(_Frozen):
     def encode_sentences(self, sentences: list[str]) -> Tensor:  # pragma: no cover - interface
         raise NotImplementedError
 
+    cache_size = 256  # prompts whose template embeddings are kept
+
     @torch.no_grad()
     def forward(self, prompts: list[str]) -> Tensor:
+        """Template embeddings per prompt, computed once per prompt (and precision) and then reused."""
         if isinstance(prompts, str) or not prompts:
             raise OryonInputError("prompts must be a non-empty list of strings")
-        sentences = [s for p in prompts for s in expand_prompt(p, self.num_templates)]
-        feats = self.encode_sentences(sentences)
-        return feats.view(len(prompts), self.num_templates, -1)
+        cache = self.__dict__.setdefault("_cache", {})  # plain dict: not part of the module state
+        device = next(self.parameters()).device
+        precision = torch.get_autocast_dtype(device.type) if torch.is_autocast_enabled(device.type) else None
+        keys = [(p, precision, device) for p in prompts]
+        found = {k: cache[k] for k in keys if k in cache}
+        todo = list(dict.fromkeys(k for k in keys if k not in found))
+        if todo:
+            sentences = [s for k in todo for s in expand_prompt(k[0], self.num_templates)]
+            feats = self.encode_sentences(sentences).float().view(len(todo), self.num_templates, -1)
+            found.update(zip(todo, feats))
+            for k in todo:
+                if len(cache) >= self.cache_size:
+                    cache.pop(next(iter(cache)))  # oldest first
+                cache[k] = found[k]
+        return torch.stack([found[k] for k in keys])
 
 
 # ----------------------------------------------------------------------------- paper: CLIP + Swin
 
 
-def create_clip(model_name: str, weights: str | None) -> nn.Module:
-    """An open_clip model, random (``weights=None``), from a local file or a pretrained tag."""
+def create_clip(model_name: str, weights: str | None, state: dict[str, Tensor] | None = None) -> nn.Module:
+    """An open_clip model, random (``weights=None``), from a local file or a pretrained tag, or from
+    ``state`` (tensors with open_clip / OpenAI CLIP names; every model tensor must be there)."""
     import open_clip
 
-    return open_clip.create_model(model_name, pretrained=weights, weights_only=True)
+    model = open_clip.create_model(model_name, pretrained=weights, weights_only=True)
+    if weights is None and state is not None:
+        missing, unexpected = model.load_state_dict(state, strict=False)
+        if missing or unexpected:
+            raise OryonInputError(f"CLIP tensors do not fit {model_name}: missing {_names(missing)}, "
+                                  f"unexpected {_names(unexpected)}")
+    return model
+
+
+def _names(keys, n: int = 5) -> str:
+    """At most n key names for an error line."""
+    keys = sorted(keys)
+    return ", ".join(keys[:n]) + (f" (+{len(keys) - n} more)" if len(keys) > n else "") if keys else "none"
 
 
 class ClipImageEncoder(ImageEncoder):
@@ -224,12 +264,18 @@ class ClipImageEncoder(ImageEncoder):
 
     @torch.no_grad()
     def forward(self, images: Tensor) -> EncodedImage:
+        """Resizing as the authors: image -> input_size (bilinear); -> CLIP size (bicubic, as CLIP's
+        Resize on tensors); -> Swin size (bicubic, corners aligned); no clamping."""
         images = _check_images(images)
-        x = _prepare(images, self.cfg.image_size, CLIP_MEAN, CLIP_STD)
-        _, tokens = self.visual(x)  # (B, h*w, D), after ln_post
+        if self.cfg.input_size:
+            size = (self.cfg.input_size, self.cfg.input_size)
+            images = F.interpolate(images, size=size, mode="bilinear", align_corners=False)
+        x = F.interpolate(images, size=(self.cfg.image_size,) * 2, mode="bicubic", align_corners=False)
+        _, tokens = self.visual(_normalise(x, CLIP_MEAN, CLIP_STD))  # (B, h*w, D), after ln_post
         b = tokens.shape[0]
         visual = tokens.transpose(1, 2).reshape(b, -1, self.grid, self.grid)
-        g = _prepare(images, self.cfg.guidance_size, IMAGENET_MEAN, IMAGENET_STD)
+        g = F.interpolate(images, size=(self.cfg.guidance_size,) * 2, mode="bicubic", align_corners=True)
+        g = _normalise(g, IMAGENET_MEAN, IMAGENET_STD)
         outs = []
         for i, stage in enumerate(self.swin_features):
             g = stage(g)
@@ -260,8 +306,14 @@ class ClipTextEncoder(TextEncoder):
         return self.clip.encode_text(tokens).float()
 
 
-def create_swin(arch: dict, weights: str | None) -> nn.Module:
-    """A torchvision SwinTransformer (``arch`` = its constructor arguments) with optional weights."""
+# Swin stages the guidance uses (features.0 .. features.4): a state dict needs only these
+SWIN_GUIDANCE_STAGES = 5
+
+
+def create_swin(arch: dict, weights: str | None, state: dict[str, Tensor] | None = None) -> nn.Module:
+    """A torchvision SwinTransformer (``arch`` = its constructor arguments) with optional weights:
+    a file, ``"torchvision"`` (download), or ``state`` (tensors already read, e.g. the guidance
+    backbone of the authors' checkpoint, which holds the stages up to ``features.4`` only)."""
     from torchvision.models.swin_transformer import SwinTransformer
 
     swin = SwinTransformer(patch_size=[4, 4], stochastic_depth_prob=0.0, **arch)
@@ -271,12 +323,15 @@ def create_swin(arch: dict, weights: str | None) -> nn.Module:
         sd = Swin_B_Weights.IMAGENET1K_V1.get_state_dict(progress=False)
     elif weights is not None:
         sd = load_state_dict_file(weights)
+    elif state is not None:
+        sd = state
     else:
         return swin
     missing, unexpected = swin.load_state_dict(sd, strict=False)
-    missing = [k for k in missing if not k.endswith("relative_position_index")]
+    used = tuple(f"features.{i}." for i in range(SWIN_GUIDANCE_STAGES))
+    missing = [k for k in missing if not k.endswith("relative_position_index") and k.startswith(used)]
     if missing or unexpected:
-        raise OryonInputError(f"Swin weights do not fit: {len(missing)} missing, {len(unexpected)} unexpected keys")
+        raise OryonInputError(f"Swin weights do not fit: missing {_names(missing)}, unexpected {_names(unexpected)}")
     return swin
 
 
@@ -382,15 +437,15 @@ def build_encoders(cfg: EncoderConfig, weights: EncoderWeights | None = None) ->
     if cfg.kind == "clip_swin":
         if cfg.text_model != cfg.image_model:
             raise OryonInputError("clip_swin uses one CLIP model for image and text")
-        if weights.clip is None and weights.catseg is None:
+        if weights.clip is None and weights.catseg is None and weights.clip_state is None:
             warnings.warn("paper encoders use random CLIP weights: pass EncoderWeights(clip=...) or catseg=...")
-        clip_model = create_clip(cfg.image_model, weights.clip)
+        clip_model = create_clip(cfg.image_model, weights.clip, weights.clip_state)
         if weights.catseg is not None:
             from oryon.model.pretrained import load_catseg_clip
 
             load_catseg_clip(clip_model, weights.catseg)
-        if weights.swin is None:
+        if weights.swin is None and weights.swin_state is None:
             warnings.warn("paper guidance backbone uses random Swin weights: pass EncoderWeights(swin=...)")
-        swin = create_swin(cfg.swin, weights.swin)
+        swin = create_swin(cfg.swin, weights.swin, weights.swin_state)
         return ClipImageEncoder(clip_model, swin, cfg), ClipTextEncoder(clip_model, cfg.image_model, cfg.num_templates)
     raise OryonInputError(f"unknown encoder kind {cfg.kind!r} (clip_swin | lite)")

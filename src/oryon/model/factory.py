@@ -1,7 +1,12 @@
 """Model configs as JSON data (``configs/*.json``), ``create_model`` and safetensors checkpoints.
 
-A checkpoint holds the trainable weights only (``fusion.*``, ``decoder.*``) and, in its metadata,
-the model config as JSON (``oryon_config``), so ``load_checkpoint(path)`` alone rebuilds the model.
+A checkpoint holds the trainable weights (``fusion.*``, ``decoder.*``) and, in its metadata, the
+model config as JSON (``oryon_config``), so ``load_checkpoint(path)`` alone rebuilds the model. One
+imported from the authors (``oryon.model.official``) may also hold the frozen ``clip.*`` and
+``swin.*`` tensors, which the encoders then use.
+
+Format ``oryon-v1`` checkpoints (the shipped lite one) predate the config keys in
+``_V1_DEFAULTS``: they were made with those values, which reading fills in.
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ from oryon.model.oryon import ModelConfig, OryonModel
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 _META_KEY = "oryon_config"
+FORMAT = "oryon-v2"
+_V1_DEFAULTS = {"encoder": {"input_size": None}, "fusion": {"text_head": "concat_mlp"}}
 
 
 def list_presets() -> list[str]:
@@ -84,14 +91,7 @@ def create_model(
     load_encoders: False builds fusion + decoder only, for training on cached encoder outputs.
     """
     cfg = load_config(preset_or_config)
-    image_enc = text_enc = None
-    if load_encoders:
-        image_enc, text_enc = build_encoders(cfg.encoder, encoder_weights)
-    model = OryonModel(cfg, image_enc, text_enc)
-    if encoder_weights is not None and encoder_weights.catseg is not None:
-        from oryon.model.pretrained import load_catseg_heads
-
-        load_catseg_heads(model, encoder_weights.catseg)
+    tensors = None
     if checkpoint is not None:
         from oryon.model.pretrained import PRETRAINED, pretrained_path
 
@@ -100,8 +100,29 @@ def create_model(
         tensors, ckpt_cfg = read_checkpoint(checkpoint)
         if config_to_dict(ckpt_cfg) | {"name": cfg.name} != config_to_dict(cfg) | {"name": cfg.name}:
             raise OryonInputError(f"{checkpoint}: saved for another architecture ({ckpt_cfg.name})")
+    image_enc = text_enc = None
+    if load_encoders:
+        image_enc, text_enc = build_encoders(cfg.encoder, _with_frozen_tensors(encoder_weights, tensors))
+    model = OryonModel(cfg, image_enc, text_enc)
+    if encoder_weights is not None and encoder_weights.catseg is not None:
+        from oryon.model.pretrained import load_catseg_heads
+
+        load_catseg_heads(model, encoder_weights.catseg)
+    if tensors is not None:
         _load_trainable(model, tensors, checkpoint)
     return model
+
+
+def _with_frozen_tensors(weights: EncoderWeights | None, tensors: dict | None) -> EncoderWeights | None:
+    """``weights`` plus the checkpoint's own ``clip.*`` / ``swin.*`` tensors, where it has them."""
+    parts = {}
+    for part in ("clip", "swin"):
+        sub = {k[len(part) + 1:]: v for k, v in (tensors or {}).items() if k.startswith(part + ".")}
+        if sub:
+            parts[f"{part}_state"] = sub
+    if not parts:
+        return weights
+    return dataclasses.replace(weights or EncoderWeights(), **parts)
 
 
 def _load_trainable(model: OryonModel, tensors: dict, where) -> None:
@@ -118,9 +139,14 @@ def save_checkpoint(model: OryonModel, path: str | Path, extra_metadata: dict[st
     from oryon.io import save_safetensors
 
     tensors = {k: v.detach().cpu() for k, v in model.trainable_state_dict().items()}
-    meta = {_META_KEY: json.dumps(config_to_dict(model.cfg)), "format": "oryon-v1"}
+    meta = checkpoint_metadata(model.cfg)
     meta.update({str(k): str(v) for k, v in (extra_metadata or {}).items()})
     return save_safetensors(path, tensors, meta)
+
+
+def checkpoint_metadata(cfg: ModelConfig) -> dict[str, str]:
+    """The metadata every Oryon checkpoint carries: its model config and format version."""
+    return {_META_KEY: json.dumps(config_to_dict(cfg)), "format": FORMAT}
 
 
 def read_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], ModelConfig]:
@@ -135,7 +161,11 @@ def read_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], ModelCon
         if _META_KEY not in meta:
             raise OryonInputError(f"{path}: not an Oryon checkpoint (no '{_META_KEY}' metadata)")
         tensors = {k: f.get_tensor(k) for k in f.keys()}
-    return tensors, config_from_dict(json.loads(meta[_META_KEY]))
+    d = json.loads(meta[_META_KEY])
+    if meta.get("format") == "oryon-v1":
+        for section, defaults in _V1_DEFAULTS.items():
+            d[section] = defaults | d.get(section, {})
+    return tensors, config_from_dict(d)
 
 
 def load_checkpoint(

@@ -3,8 +3,12 @@
 Per supplementary Sec. "Text-visual fusion architecture": the visual map is projected to the text
 dimension (1x1 conv), the cosine cost volume (N x h x w) is embedded (7x7 conv -> hidden), then two
 layers of [window attention, shifted-window attention (projected guidance G concatenated to queries
-and keys), text guidance head (projected text concatenated to a pooled visual map, MLP, upsampled
-and summed back)].
+and keys), text guidance head on a pooled copy of the map, upsampled and summed back].
+
+The paper preset's text guidance head is the authors' (jcorsetti/oryon ``ClassTransformerLayer``,
+from CAT-Seg): linear attention over the class tokens with the projected text joining queries and
+keys, then an MLP, both pre-norm residual (``text_head="class_attention"``). The lite preset was
+trained with a simpler head (``"concat_mlp"``: [visual, text] -> MLP).
 """
 
 from __future__ import annotations
@@ -37,6 +41,16 @@ class FusionConfig:
     pooling_size: int = 6  # text guidance head works on a (h/p, w/p) map
     mlp_ratio: int = 4
     use_guidance: bool = True  # ablation "w/o cost agg. guidance"
+    text_head: str = "class_attention"  # "class_attention" (paper, the authors' layout) | "concat_mlp" (lite)
+
+    def __post_init__(self):
+        if self.text_head not in TEXT_HEADS:
+            raise OryonInputError(f"fusion.text_head must be one of {', '.join(TEXT_HEADS)}, got {self.text_head!r}")
+
+
+TEXT_HEADS = ("class_attention", "concat_mlp")
+# Additive attention mask value between tokens the cyclic shift made neighbours (Swin's and the authors').
+MASKED = -100.0
 
 
 def _window_partition(x: Tensor, ws: int) -> Tensor:
@@ -53,7 +67,7 @@ def _window_merge(x: Tensor, ws: int, b: int, h: int, w: int) -> Tensor:
 
 
 def shifted_window_mask(h: int, w: int, ws: int, shift: int, device=None) -> Tensor:
-    """Additive mask (nW, ws*ws, ws*ws): -inf between tokens that the cyclic shift made neighbours."""
+    """Additive mask (nW, ws*ws, ws*ws): ``MASKED`` between tokens that the cyclic shift made neighbours."""
     labels = torch.zeros(h, w, device=device)
     cuts = (slice(0, -ws), slice(-ws, -shift), slice(-shift, None))
     n = 0
@@ -63,7 +77,7 @@ def shifted_window_mask(h: int, w: int, ws: int, shift: int, device=None) -> Ten
             n += 1
     win = _window_partition(labels.view(1, h, w, 1), ws).squeeze(-1)  # (nW, ws*ws)
     same = win[:, :, None] == win[:, None, :]
-    return torch.zeros(same.shape, device=device).masked_fill(~same, float("-inf"))
+    return torch.zeros(same.shape, device=device).masked_fill(~same, MASKED)
 
 
 class GuidedWindowAttention(nn.Module):
@@ -120,8 +134,8 @@ class SwinBlock(nn.Module):
         return x + self.mlp(self.norm2(x))
 
 
-class TextGuidanceHead(nn.Module):
-    """Inject the prompt into a pooled (h/p, w/p) copy of the map: [visual, text] -> MLP, upsample, sum."""
+class ConcatMLPTextHead(nn.Module):
+    """Lite head: inject the prompt into a pooled (h/p, w/p) copy of the map: [visual, text] -> MLP, upsample, sum."""
 
     def __init__(self, dim: int, text_dim: int, pooling_size: int, mlp_ratio: int):
         super().__init__()
@@ -139,6 +153,53 @@ class TextGuidanceHead(nn.Module):
         return x + up.permute(0, 2, 3, 1)
 
 
+def linear_attention(q: Tensor, k: Tensor, v: Tensor, eps: float = 1e-6) -> Tensor:
+    """Linear attention with the elu + 1 feature map ("Transformers are RNNs").
+
+    q: (N, L, H, D), k, v: (N, S, H, D) -> (N, L, H, D). Values are divided by S and the result
+    multiplied back, as the authors do against fp16 overflow.
+    """
+    q, k = F.elu(q) + 1, F.elu(k) + 1
+    s = v.shape[1]
+    kv = torch.einsum("nshd,nshv->nhdv", k, v / s)
+    z = 1 / (torch.einsum("nlhd,nhd->nlh", q, k.sum(1)) + eps)
+    return torch.einsum("nlhd,nhdv,nlh->nlhv", q, kv, z) * s
+
+
+class ClassAttentionTextHead(nn.Module):
+    """Paper head on a pooled (h/p, w/p) copy of the map, one token per class (here one: the object).
+
+    x + attn(norm1(x), text) with text joining queries and keys, then + MLP(norm2(x)); upsampled
+    bilinearly (corners aligned) and summed back onto the full map.
+    """
+
+    def __init__(self, dim: int, text_dim: int, num_heads: int, pooling_size: int, mlp_ratio: int):
+        super().__init__()
+        self.pool, self.num_heads = pooling_size, num_heads
+        self.q = nn.Linear(dim + text_dim, dim)
+        self.k = nn.Linear(dim + text_dim, dim)
+        self.v = nn.Linear(dim, dim)
+        self.mlp = nn.Sequential(nn.Linear(dim, mlp_ratio * dim), nn.ReLU(), nn.Linear(mlp_ratio * dim, dim))
+        self.norm1 = nn.LayerNorm(dim)
+        self.norm2 = nn.LayerNorm(dim)
+
+    def forward(self, x: Tensor, text: Tensor) -> Tensor:
+        """x: (B, H, W, C), text: (B, Ct)."""
+        b, h, w, c = x.shape
+        p = F.avg_pool2d(x.permute(0, 3, 1, 2), self.pool).permute(0, 2, 3, 1)  # (B, h', w', C)
+        hp, wp = p.shape[1:3]
+        p = p.reshape(b * hp * wp, 1, c)  # one class token per pooled location
+        t = text[:, None, :].expand(-1, hp * wp, -1).reshape(b * hp * wp, 1, -1)
+        y = self.norm1(p)
+        yt = torch.cat([y, t], -1)
+        heads = lambda z: z.view(z.shape[0], z.shape[1], self.num_heads, -1)  # noqa: E731
+        p = p + linear_attention(heads(self.q(yt)), heads(self.k(yt)), heads(self.v(y))).flatten(2)
+        p = p + self.mlp(self.norm2(p))
+        p = p.view(b, hp, wp, c).permute(0, 3, 1, 2)
+        up = F.interpolate(p, size=(h, w), mode="bilinear", align_corners=True)
+        return x + up.permute(0, 2, 3, 1)
+
+
 class FusionLayer(nn.Module):
     """[window attention, shifted-window attention, text guidance head]."""
 
@@ -149,7 +210,12 @@ class FusionLayer(nn.Module):
         args = (cfg.hidden_dim, gdim, cfg.num_heads, cfg.window_size)
         self.window_attn = SwinBlock(*args, shift=0, mlp_ratio=cfg.mlp_ratio)
         self.shifted_attn = SwinBlock(*args, shift=cfg.window_size // 2, mlp_ratio=cfg.mlp_ratio)
-        self.text_head = TextGuidanceHead(cfg.hidden_dim, cfg.text_guidance_proj_dim, cfg.pooling_size, cfg.mlp_ratio)
+        if cfg.text_head == "class_attention":
+            self.text_head = ClassAttentionTextHead(
+                cfg.hidden_dim, cfg.text_guidance_proj_dim, cfg.num_heads, cfg.pooling_size, cfg.mlp_ratio
+            )
+        else:
+            self.text_head = ConcatMLPTextHead(cfg.hidden_dim, cfg.text_guidance_proj_dim, cfg.pooling_size, cfg.mlp_ratio)
 
     def forward(self, x: Tensor, guidance: Tensor | None, text: Tensor) -> Tensor:
         g = None if self.guidance_norm is None else self.guidance_norm(guidance)
@@ -192,8 +258,8 @@ class TextVisualFusion(nn.Module):
             raise OryonInputError(f"visual features must have {self.cfg.visual_dim} channels, got {visual.shape[1]}")
         x = self.cost_embed(self.cost_volume(visual, text)).permute(0, 2, 3, 1)  # (B, h, w, hidden)
         g = None if self.guidance_proj is None else self.guidance_proj(guidance).permute(0, 2, 3, 1)
-        # one class (the object): templates are averaged into one prompt embedding
-        t = self.text_guidance_proj(F.normalize(F.normalize(text, dim=-1).mean(1), dim=-1))
+        # one class (the object): the templates' embeddings are averaged, then normalised (as the authors)
+        t = self.text_guidance_proj(F.normalize(text.mean(1), dim=-1))
         for layer in self.layers:
             x = layer(x, g, t)
         return x.permute(0, 3, 1, 2).contiguous()

@@ -4,26 +4,22 @@ Nothing here downloads: every entry says where its file comes from, and ``pretra
 returns files that exist locally (shipped with the package or given by the user).
 
 CAT-Seg (ViT-L/14-336 + Swin-B, detectron2 ``model_final.pth``) keys we map, after stripping
-``sem_seg_head.predictor.``:
+``sem_seg_head.predictor.``, exactly as the authors of Oryon start from it: their prefix renames
+(``transformer`` -> ``fusion``, ``fusion.decoder`` -> ``decoder.decoder``, ``fusion.head`` ->
+``decoder.head``, ``clip_model`` -> ``vlm.clip_model``), then the same rules as their released
+checkpoint (``oryon.model.official``):
 
 - ``clip_model.*`` -> the open_clip CLIP model (same names as OpenAI CLIP: ``visual.*``,
   ``transformer.*``, ``token_embedding``, ...): CAT-Seg's fine-tuned CLIP, as the paper uses.
-- ``transformer.conv1`` -> ``fusion.cost_embed``; ``transformer.guidance_projection`` ->
-  ``fusion.guidance_proj``; ``transformer.text_guidance_projection`` -> ``fusion.text_guidance_proj``.
-- ``transformer.layers.{i}.swin_block.{guidance_norm, block_1, block_2}`` ->
-  ``fusion.layers.{i}.{guidance_norm, window_attn, shifted_attn}`` (``mlp.fc1/fc2`` -> ``mlp.0/2``).
-- ``transformer.decoder_guidance_projection.{j}`` -> ``decoder.guidance_proj.{j}``;
-  ``transformer.decoder{1,2}.{up, conv.double_conv.n}`` -> ``decoder.layers.{0,1}.{up, conv.n}``;
-  ``transformer.head`` -> ``decoder.head`` (the authors' code maps it too).
+- cost embedding, guidance projections, both Swin blocks, the class-attention text heads and the
+  first two decoder layers + head.
 
-Not mapped (trained from scratch, as in the paper): ``fusion.visual_proj`` (1024 -> 768), the text
-guidance heads (CAT-Seg's class-attention layers differ), the third decoder layer. A tensor is only
-copied when its shape matches the target.
+Not in CAT-Seg (trained from scratch, as in the paper): ``fusion.visual_proj`` (1024 -> 768) and the
+third decoder layer. A tensor is only copied when its shape matches the target.
 """
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,31 +27,15 @@ from torch import Tensor, nn
 
 from oryon.errors import OryonInputError
 from oryon.model.encoders import load_state_dict_file
+from oryon.model.official import catseg_to_official_key, official_to_oryon_key
 
 CATSEG_PREFIX = "sem_seg_head.predictor."
-_CATSEG_RULES = [
-    (r"transformer\.conv1\.(.*)", r"fusion.cost_embed.\1"),
-    (r"transformer\.guidance_projection\.(.*)", r"fusion.guidance_proj.\1"),
-    (r"transformer\.text_guidance_projection\.(.*)", r"fusion.text_guidance_proj.\1"),
-    (r"transformer\.layers\.(\d+)\.swin_block\.guidance_norm\.(.*)", r"fusion.layers.\1.guidance_norm.\2"),
-    (r"transformer\.layers\.(\d+)\.swin_block\.block_1\.(.*)", r"fusion.layers.\1.window_attn.\2"),
-    (r"transformer\.layers\.(\d+)\.swin_block\.block_2\.(.*)", r"fusion.layers.\1.shifted_attn.\2"),
-    (r"transformer\.decoder_guidance_projection\.(.*)", r"decoder.guidance_proj.\1"),
-    (r"transformer\.decoder1\.up\.(.*)", r"decoder.layers.0.up.\1"),
-    (r"transformer\.decoder2\.up\.(.*)", r"decoder.layers.1.up.\1"),
-    (r"transformer\.decoder1\.conv\.double_conv\.(.*)", r"decoder.layers.0.conv.\1"),
-    (r"transformer\.decoder2\.conv\.double_conv\.(.*)", r"decoder.layers.1.conv.\1"),
-    (r"transformer\.head\.(.*)", r"decoder.head.\1"),
-]
 
 
 def map_catseg_key(key: str) -> str | None:
     """CAT-Seg key (without the predictor prefix) -> OryonModel key, ``None`` when not mapped."""
-    for pattern, repl in _CATSEG_RULES:
-        if re.fullmatch(pattern, key):
-            out = re.sub(pattern, repl, key)
-            return out.replace(".mlp.fc1.", ".mlp.0.").replace(".mlp.fc2.", ".mlp.2.")
-    return None
+    official = catseg_to_official_key(key)
+    return None if official is None else official_to_oryon_key(official)
 
 
 @dataclass

@@ -1,0 +1,253 @@
+"""The authors' released Oryon checkpoint (jcorsetti/oryon, ``oryon_best.zip``) -> our paper preset.
+
+Their Lightning checkpoint (``epoch=0019.ckpt``) holds, under ``state_dict``:
+
+- ``model.fusion.*`` / ``model.decoder.*``: the trained fusion and decoder (136 entries, two of them
+  the shifted-window ``attn_mask`` buffers; 3,646,593 parameters). Every one is mapped by the rules
+  below onto ``fusion.*`` / ``decoder.*`` of our paper preset; a missing, unexpected or misshapen
+  tensor is an error that names it.
+- ``model.vlm.clip_model.*``: CAT-Seg's fine-tuned CLIP ViT-L/14@336 (OpenAI names, which are
+  open_clip's), kept as ``clip.*``.
+- ``model.guidance_backbone.*``: torchvision ``swin_b`` (DEFAULT weights) up to ``features.4``, the
+  stages the guidance uses, kept as ``swin.*``.
+
+The converted safetensors file carries the paper config in its metadata like any of our
+checkpoints; ``create_model("paper", FILE)`` then also takes the CLIP and Swin tensors from it.
+CAT-Seg's ``catseg.pth`` uses the same module names after the authors' prefix renames
+(``catseg_to_official_key``), so ``oryon.model.pretrained`` maps it with these rules too.
+"""
+
+from __future__ import annotations
+
+import re
+import tempfile
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+from oryon.errors import OryonInputError
+from oryon.model.encoders import load_state_dict_file
+from oryon.model.fusion import shifted_window_mask
+
+PREFIX = "model."
+CLIP_PREFIX = "vlm.clip_model."
+SWIN_PREFIX = "guidance_backbone."
+
+# (authors' key, our key); placeholders: {i} a layer index, {p} the rest of the name. The first rule
+# that matches wins, in both directions, so specific rules come before general ones.
+_RULES = [
+    ("fusion.clip_conv.{p}", "fusion.visual_proj.{p}"),  # Conv1d k=1 there, Conv2d 1x1 here
+    ("fusion.conv1.{p}", "fusion.cost_embed.{p}"),
+    ("fusion.guidance_projection.{p}", "fusion.guidance_proj.{p}"),
+    ("fusion.text_guidance_projection.{p}", "fusion.text_guidance_proj.{p}"),
+    ("fusion.layers.{i}.swin_block.guidance_norm.{p}", "fusion.layers.{i}.guidance_norm.{p}"),
+    ("fusion.layers.{i}.swin_block.block_1.mlp.fc1.{p}", "fusion.layers.{i}.window_attn.mlp.0.{p}"),
+    ("fusion.layers.{i}.swin_block.block_1.mlp.fc2.{p}", "fusion.layers.{i}.window_attn.mlp.2.{p}"),
+    ("fusion.layers.{i}.swin_block.block_1.{p}", "fusion.layers.{i}.window_attn.{p}"),
+    ("fusion.layers.{i}.swin_block.block_2.mlp.fc1.{p}", "fusion.layers.{i}.shifted_attn.mlp.0.{p}"),
+    ("fusion.layers.{i}.swin_block.block_2.mlp.fc2.{p}", "fusion.layers.{i}.shifted_attn.mlp.2.{p}"),
+    ("fusion.layers.{i}.swin_block.block_2.{p}", "fusion.layers.{i}.shifted_attn.{p}"),
+    ("fusion.layers.{i}.attention.attention.{qkv}.{p}", "fusion.layers.{i}.text_head.{qkv}.{p}"),
+    ("fusion.layers.{i}.attention.MLP.{p}", "fusion.layers.{i}.text_head.mlp.{p}"),
+    ("fusion.layers.{i}.attention.{norm}.{p}", "fusion.layers.{i}.text_head.{norm}.{p}"),
+    ("decoder.decoder_guidance_projection.{p}", "decoder.guidance_proj.{p}"),
+    *[(f"decoder.decoder{n + 1}.up.{{p}}", f"decoder.layers.{n}.up.{{p}}") for n in range(3)],
+    *[(f"decoder.decoder{n + 1}.conv.double_conv.{{p}}", f"decoder.layers.{n}.conv.{{p}}") for n in range(3)],
+    ("decoder.head.{p}", "decoder.head.{p}"),
+]
+_FIELDS = {"i": r"\d+", "p": r".+", "qkv": "[qkv]", "norm": "norm[12]"}
+# their shifted-window masks are buffers computed from the grid; ours are computed on the fly
+_ATTN_MASK = re.compile(r"fusion\.layers\.(\d+)\.swin_block\.block_2\.attn_mask")
+
+
+def _compile(template: str) -> re.Pattern:
+    out = re.escape(template)
+    for name, pattern in _FIELDS.items():
+        out = out.replace(re.escape(f"{{{name}}}"), f"(?P<{name}>{pattern})")
+    return re.compile(out)
+
+
+_FORWARD = [(_compile(a), b) for a, b in _RULES]
+_BACKWARD = [(_compile(b), a) for a, b in _RULES]
+
+
+def _apply(rules, key: str) -> str | None:
+    for pattern, target in rules:
+        m = pattern.fullmatch(key)
+        if m:
+            return target.format(**m.groupdict())
+    return None
+
+
+def official_to_oryon_key(key: str) -> str | None:
+    """Authors' key without ``model.`` (``fusion.conv1.weight``) -> ours, ``None`` if not a weight of ours."""
+    return _apply(_FORWARD, key)
+
+
+def oryon_to_official_key(key: str) -> str | None:
+    """Inverse of ``official_to_oryon_key`` (used to name missing tensors in the authors' terms)."""
+    return _apply(_BACKWARD, key)
+
+
+def catseg_to_official_key(key: str) -> str | None:
+    """CAT-Seg key after ``sem_seg_head.predictor.`` -> the authors' name, with their renames:
+    ``transformer`` -> ``fusion``, then ``fusion.decoder`` -> ``decoder.decoder``, ``fusion.head`` ->
+    ``decoder.head``; ``clip_model`` -> ``vlm.clip_model``. ``None`` for other keys."""
+    if key.startswith("clip_model."):
+        return "vlm." + key
+    if not key.startswith("transformer."):
+        return None
+    key = "fusion." + key[len("transformer."):]
+    if key.startswith("fusion.decoder"):
+        return "decoder.decoder" + key[len("fusion.decoder"):]
+    if key.startswith("fusion.head."):
+        return "decoder." + key[len("fusion."):]
+    return key
+
+
+def _fit_shape(value: Tensor, shape: torch.Size) -> Tensor | None:
+    """``value`` in ``shape``: same shape, or a Conv1d k=1 weight (O, I, 1) for a Conv2d 1x1 (O, I, 1, 1)."""
+    if value.shape == shape:
+        return value
+    if tuple(shape) == (*value.shape, 1) and value.shape[-1] == 1:
+        return value.reshape(shape)
+    return None
+
+
+@dataclass
+class OfficialWeights:
+    """Converted tensors with our names: ``fusion.*`` / ``decoder.*`` and, when the checkpoint had
+    them, ``clip.*`` and ``swin.*``; ``ignored``: prefixes of other entries and their counts."""
+
+    heads: dict[str, Tensor]
+    clip: dict[str, Tensor] = field(default_factory=dict)
+    swin: dict[str, Tensor] = field(default_factory=dict)
+    ignored: dict[str, int] = field(default_factory=dict)
+
+    def tensors(self) -> dict[str, Tensor]:
+        out = dict(self.heads)
+        out.update({f"clip.{k}": v for k, v in self.clip.items()})
+        out.update({f"swin.{k}": v for k, v in self.swin.items()})
+        return out
+
+
+def _names(keys, n: int = 6) -> str:
+    keys = sorted(keys)
+    return ", ".join(keys[:n]) + (f" (+{len(keys) - n} more)" if len(keys) > n else "")
+
+
+def convert_official_state(state: dict[str, Tensor], model, where: str = "checkpoint") -> OfficialWeights:
+    """The authors' state dict (keys with ``model.``) -> ``OfficialWeights`` for ``model`` (an
+    ``OryonModel`` of the paper architecture; only its fusion / decoder shapes are read).
+
+    Raises ``OryonInputError`` naming every missing, unexpected or misshapen fusion / decoder tensor.
+    """
+    own = model.trainable_state_dict()
+    heads, unexpected, misshapen, ignored = {}, [], [], {}
+    clip, swin = {}, {}
+    for key, value in state.items():
+        short = key[len(PREFIX):] if key.startswith(PREFIX) else None
+        if short is None:
+            ignored[key.split(".")[0] + ".*"] = ignored.get(key.split(".")[0] + ".*", 0) + 1
+        elif short.startswith(CLIP_PREFIX):
+            clip[short[len(CLIP_PREFIX):]] = value
+        elif short.startswith(SWIN_PREFIX):
+            swin[short[len(SWIN_PREFIX):]] = value
+        elif short.startswith(("fusion.", "decoder.")):
+            m = _ATTN_MASK.fullmatch(short)
+            if m:
+                layer = model.fusion.layers[int(m.group(1))] if int(m.group(1)) < len(model.fusion.layers) else None
+                if layer is None:
+                    unexpected.append(key)
+                    continue
+                blk, grid = layer.shifted_attn, model.cfg.grid
+                ours = shifted_window_mask(grid, grid, blk.ws, blk.shift)
+                if ours.shape != value.shape or not torch.equal(ours, value.float()):
+                    misshapen.append(f"{key} (not the mask of a {grid}x{grid} grid, window {blk.ws})")
+                continue
+            target = official_to_oryon_key(short)
+            if target is None or target not in own:
+                unexpected.append(key)
+                continue
+            fitted = _fit_shape(value, own[target].shape)
+            if fitted is None:
+                misshapen.append(f"{key} {tuple(value.shape)} (expected {tuple(own[target].shape)})")
+                continue
+            heads[target] = fitted.float().contiguous()
+        else:
+            p = PREFIX + short.split(".")[0] + ".*"
+            ignored[p] = ignored.get(p, 0) + 1
+    missing = [PREFIX + (oryon_to_official_key(k) or k) for k in own if k not in heads]
+    problems = []
+    if missing:
+        problems.append(f"missing {_names(missing)}")
+    if unexpected:
+        problems.append(f"unexpected {_names(unexpected)}")
+    if misshapen:
+        problems.append(f"wrong shape {_names(misshapen)}")
+    if problems:
+        raise OryonInputError(f"{where}: not the authors' Oryon fusion + decoder: {'; '.join(problems)}")
+    return OfficialWeights(heads, clip, swin, ignored)
+
+
+def read_official_checkpoint(path: str | Path) -> dict[str, Tensor]:
+    """Tensors of the authors' checkpoint: the ``.ckpt`` itself or a zip holding one (``oryon_best.zip``).
+
+    Read with ``torch.load(weights_only=True)`` (plain tensors and containers only, never arbitrary
+    objects); the Lightning ``state_dict`` entry is unwrapped.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise OryonInputError(f"checkpoint not found: {path}")
+    if zipfile.is_zipfile(path):
+        with zipfile.ZipFile(path) as zf:
+            names = zf.namelist()
+            if not any(n.endswith("data.pkl") for n in names):  # not itself a torch file: a release zip
+                inner = [n for n in names if n.endswith((".ckpt", ".pth", ".pt")) and not n.startswith("__MACOSX")]
+                if len(inner) != 1:
+                    raise OryonInputError(f"{path}: expected one .ckpt inside the zip, found {len(inner) or 'none'}"
+                                          + (f" ({_names(inner)})" if inner else ""))
+                with tempfile.TemporaryDirectory() as tmp:
+                    extracted = Path(zf.extract(inner[0], tmp))
+                    return load_state_dict_file(extracted)
+    return load_state_dict_file(path)
+
+
+def import_official_checkpoint(src: str | Path, out: str | Path) -> tuple[Path, OfficialWeights]:
+    """Convert the authors' checkpoint ``src`` into our safetensors checkpoint ``out`` (paper preset).
+
+    CLIP tensors, when present, must fit the paper's CLIP exactly (checked on a model built on the
+    meta device, so without allocating its weights).
+    """
+    from oryon.io import save_safetensors
+    from oryon.model.factory import checkpoint_metadata, create_model
+
+    out = Path(out)
+    if out.suffix != ".safetensors":
+        raise OryonInputError(f"--out must be a .safetensors file, got {out}")
+    model = create_model("paper", load_encoders=False)
+    weights = convert_official_state(read_official_checkpoint(src), model, where=str(src))
+    if weights.clip:
+        _check_clip(weights.clip, model.cfg.encoder.image_model, str(src))
+    meta = checkpoint_metadata(model.cfg)
+    meta.update({"source": f"jcorsetti/oryon release checkpoint {Path(src).name}",
+                 "parts": ",".join(p for p, d in (("heads", weights.heads), ("clip", weights.clip),
+                                                  ("swin", weights.swin)) if d)})
+    return save_safetensors(out, weights.tensors(), meta), weights
+
+
+def _check_clip(clip: dict[str, Tensor], model_name: str, where: str) -> None:
+    import open_clip
+
+    with torch.device("meta"):
+        ref = open_clip.create_model(model_name, pretrained=None).state_dict()
+    missing = [k for k in ref if k not in clip]
+    unexpected = [k for k in clip if k not in ref]
+    misshapen = [k for k in ref if k in clip and clip[k].shape != ref[k].shape]
+    if missing or unexpected or misshapen:
+        raise OryonInputError(
+            f"{where}: {PREFIX}{CLIP_PREFIX}* is not a {model_name} CLIP: missing {_names(missing) or 'none'}; "
+            f"unexpected {_names(unexpected) or 'none'}; wrong shape {_names(misshapen) or 'none'}")

@@ -1,0 +1,197 @@
+"""The authors' checkpoint: layout equivalence with their modules and the `oryon import-weights` converter.
+
+tests/data/official/ holds, copied from the reference fixtures: the state-dict layout of the
+authors' fusion + decoder (names, shapes) and the outputs their own modules gave on seeded weights
+and inputs (the safetensors metadata says how both were drawn). The test redraws the same weights
+in their layout, converts them with our importer, runs our modules and compares.
+"""
+
+import json
+import zipfile
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors import safe_open
+
+from oryon.cli import main
+from oryon.errors import OryonInputError
+from oryon.model import EncoderWeights, create_model, read_checkpoint
+from oryon.model.encoders import create_swin
+from oryon.model.official import convert_official_state, official_to_oryon_key, oryon_to_official_key
+
+torch.set_num_threads(2)
+DATA = Path(__file__).parent / "data" / "official"
+
+
+def official_layout() -> list[tuple[str, list[int], str]]:
+    return [tuple(e) for e in json.loads((DATA / "oryon_official_layout.json").read_text())["entries"]]
+
+
+def reference():
+    with safe_open(str(DATA / "oryon_official_heads.safetensors"), "pt") as f:
+        return {k: f.get_tensor(k) for k in f.keys()}, f.metadata()
+
+
+def seeded_official_state() -> dict[str, torch.Tensor]:
+    """Weights in the authors' layout, drawn as the fixture's metadata says (seed 7, randn * 0.05,
+    norm scales 1 + that); the attn_mask buffers are the ones their module computed."""
+    refs, meta = reference()
+    assert "manual_seed(7)" in meta["weights"] and "* 0.05" in meta["weights"]
+    g = torch.Generator().manual_seed(7)
+    state = {}
+    for name, shape, kind in official_layout():
+        if kind == "buffer":
+            state[name] = refs["attn_mask_layer0"].clone()
+            continue
+        t = torch.randn(shape, generator=g) * 0.05
+        if len(shape) == 1 and name.endswith(".weight"):
+            t = 1 + t
+        state[name] = t
+    return state
+
+
+def test_layout_counts_and_key_rules_match_the_authors():
+    layout = official_layout()
+    params = [(n, s) for n, s, k in layout if k == "param"]
+    model = create_model("paper", load_encoders=False)
+    own = model.trainable_state_dict()
+    assert len(layout) == 136 and sum(torch.Size(s).numel() for _, s in params) == 3_646_593
+    assert model.num_trainable_parameters() == 3_646_593
+    assert len(own) == len(params)  # their two attn_mask buffers are computed here, not stored
+    for name, shape in params:
+        ours = official_to_oryon_key(name[len("model."):])
+        assert ours in own, name
+        assert own[ours].numel() == torch.Size(shape).numel(), name
+        assert oryon_to_official_key(ours) == name[len("model."):]
+
+
+@torch.no_grad()
+def test_fusion_and_decoder_match_the_authors_outputs():
+    refs, meta = reference()
+    model = create_model("paper", load_encoders=False).eval()
+    weights = convert_official_state(seeded_official_state(), model)
+    for name, module in model.trainable_modules().items():
+        module.load_state_dict({k[len(name) + 1:]: v for k, v in weights.heads.items() if k.startswith(name + ".")})
+
+    assert "manual_seed(11)" in meta["inputs"]
+    g = torch.Generator().manual_seed(11)
+    img = torch.randn(1, 1024, 24, 24, generator=g)
+    text = torch.randn(1, 1, 80, 768, generator=g)  # (B, prompts, templates, C)
+    g0, g1, g2 = (torch.randn(1, c, s, s, generator=g) for c, s in ((512, 24), (256, 48), (128, 96)))
+
+    fused = model.fusion(img, text[:, 0], g0)
+    feats, logits = model.decoder(fused, [g1, g2])
+    assert (fused - refs["fusion_out"][:, :, 0]).abs().max() <= 1e-5
+    assert (logits - refs["mask_logits"]).abs().max() <= 1e-5
+    assert (feats[:, :, ::4, ::4] - refs["featmap_stride4"]).abs().max() <= 1e-5
+    # the same through OryonModel (A and Q as one batch), features L2-normalised there
+    from oryon.model import EncodedImage
+
+    enc = EncodedImage(img, [g0, g1, g2])
+    out = model.forward_features(enc, enc, text[:, 0])
+    assert (out["mask_logits_q"] - refs["mask_logits"]).abs().max() <= 1e-5
+    ref_feats = torch.nn.functional.normalize(refs["featmap_stride4"], dim=1)
+    assert (out["feats_a"][:, :, ::4, ::4] - ref_feats).abs().max() <= 1e-5
+
+
+def lightning_checkpoint(path: Path, state: dict[str, torch.Tensor]) -> Path:
+    """A checkpoint saved like Lightning's: the state dict plus training bookkeeping."""
+    torch.save({"epoch": 19, "global_step": 20000, "pytorch-lightning_version": "2.1.2", "state_dict": state,
+                "loops": {"fit_loop": {"epoch_progress": {"current": {"completed": 19}}}},
+                "optimizer_states": [{"state": {}, "param_groups": [{"lr": 1e-5, "params": [0]}]}],
+                "lr_schedulers": [{"last_epoch": 19}], "callbacks": {}}, path)
+    return path
+
+
+def layout_state() -> dict[str, torch.Tensor]:
+    """Their key names and shapes (random values) plus a loss buffer the converter must ignore."""
+    g = torch.Generator().manual_seed(0)
+    state = {n: torch.randn(s, generator=g) for n, s, k in official_layout() if k == "param"}
+    mask = reference()[0]["attn_mask_layer0"]
+    state.update({n: mask.clone() for n, _, k in official_layout() if k == "buffer"})
+    state["feature_loss.weight"] = torch.ones(1)
+    return state
+
+
+def test_import_weights_converts_a_release_zip(tmp_path, capsys):
+    state = layout_state()
+    ckpt = lightning_checkpoint(tmp_path / "epoch=0019.ckpt", state)
+    with zipfile.ZipFile(tmp_path / "oryon_best.zip", "w") as zf:
+        zf.write(ckpt, "oryon_best/epoch=0019.ckpt")
+    out = tmp_path / "oryon-paper.safetensors"
+    assert main(["import-weights", str(tmp_path / "oryon_best.zip"), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "134 fusion + decoder tensors" in printed and "no CLIP" in printed and "feature_loss.* (1)" in printed
+    tensors, cfg = read_checkpoint(out)
+    assert cfg.name == "paper"
+    model = create_model("paper", out, load_encoders=False)
+    sd = model.trainable_state_dict()
+    assert torch.equal(sd["fusion.cost_embed.weight"], state["model.fusion.conv1.weight"])
+    assert torch.equal(sd["fusion.visual_proj.weight"][..., 0, 0], state["model.fusion.clip_conv.weight"][..., 0])
+    assert torch.equal(sd["fusion.layers.1.text_head.q.weight"], state["model.fusion.layers.1.attention.attention.q.weight"])
+    assert torch.equal(sd["decoder.layers.2.conv.4.bias"], state["model.decoder.decoder3.conv.double_conv.4.bias"])
+    # the bare .ckpt converts the same
+    assert main(["import-weights", str(ckpt), "--out", str(tmp_path / "b.safetensors")]) == 0
+    assert torch.equal(read_checkpoint(tmp_path / "b.safetensors")[0]["decoder.head.weight"], tensors["decoder.head.weight"])
+
+
+@pytest.mark.parametrize("change", ["missing", "extra", "shape"])
+def test_import_weights_names_the_keys_that_do_not_fit(tmp_path, capsys, change):
+    state = layout_state()
+    if change == "missing":
+        del state["model.fusion.layers.1.attention.norm2.bias"]
+        name = "model.fusion.layers.1.attention.norm2.bias"
+    elif change == "extra":
+        state["model.decoder.decoder4.up.weight"] = torch.zeros(1)
+        name = "model.decoder.decoder4.up.weight"
+    else:
+        state["model.fusion.conv1.weight"] = torch.zeros(128, 81, 7, 7)
+        name = "model.fusion.conv1.weight"
+    ckpt = lightning_checkpoint(tmp_path / "epoch=0019.ckpt", state)
+    assert main(["import-weights", str(ckpt), "--out", str(tmp_path / "x.safetensors")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and name in err and {"missing": "missing", "extra": "unexpected",
+                                                            "shape": "wrong shape"}[change] in err
+    assert not (tmp_path / "x.safetensors").exists()
+
+
+def test_import_weights_refuses_pickled_objects(tmp_path, capsys):
+    torch.save({"state_dict": layout_state(), "hyper_parameters": Path("x")}, tmp_path / "bad.ckpt")
+    assert main(["import-weights", str(tmp_path / "bad.ckpt"), "--out", str(tmp_path / "x.safetensors")]) == 2
+    assert "weights_only" in capsys.readouterr().err
+
+
+def test_checkpoint_clip_and_swin_tensors_feed_the_encoders(tmp_path):
+    """A converted checkpoint with frozen CLIP / Swin tensors: the encoders take them (tiny configs)."""
+    import open_clip
+    from safetensors.torch import save_file
+    from test_model import TINY_CLIP, TINY_SWIN, tiny_config
+
+    from oryon.io import save_safetensors
+    from oryon.model import save_checkpoint
+    from oryon.model.factory import checkpoint_metadata
+
+    (tmp_path / "Tiny-CLIP.json").write_text(json.dumps(TINY_CLIP))
+    open_clip.add_model_config(tmp_path / "Tiny-CLIP.json")
+    torch.manual_seed(5)
+    clip = open_clip.create_model("Tiny-CLIP", pretrained=None)
+    swin = create_swin(TINY_SWIN, None)
+    cfg = tiny_config()
+    tensors, _ = read_checkpoint(save_checkpoint(create_model(cfg, load_encoders=False), tmp_path / "heads.safetensors"))
+    # the authors' guidance backbone holds the stages up to features.4 only
+    guidance = {k: v for k, v in swin.state_dict().items() if k.startswith(tuple(f"features.{i}." for i in range(5)))}
+    tensors.update({f"clip.{k}": v.contiguous() for k, v in clip.state_dict().items()})
+    tensors.update({f"swin.{k}": v.contiguous() for k, v in guidance.items()})
+    path = save_safetensors(tmp_path / "full.safetensors", tensors, checkpoint_metadata(cfg))
+    model = create_model(cfg, path)
+    assert torch.equal(model.image_encoder.visual.conv1.weight, clip.visual.conv1.weight)
+    assert torch.equal(model.text_encoder.clip.token_embedding.weight, clip.token_embedding.weight)
+    assert torch.equal(model.image_encoder.swin_features[3][0].norm1.weight, swin.features[3][0].norm1.weight)
+    # a file named explicitly wins over the checkpoint's tensors
+    other = open_clip.create_model("Tiny-CLIP", pretrained=None)
+    save_file({k: v.contiguous() for k, v in other.state_dict().items()}, tmp_path / "other.safetensors")
+    model2 = create_model(cfg, path, encoder_weights=EncoderWeights(clip=str(tmp_path / "other.safetensors")))
+    assert torch.equal(model2.image_encoder.visual.conv1.weight, other.visual.conv1.weight)
+    with pytest.raises(OryonInputError, match="missing"):
+        create_swin(TINY_SWIN, None, {k: v for k, v in guidance.items() if not k.startswith("features.4.")})
