@@ -22,7 +22,7 @@ from oryon.model import (
     save_checkpoint,
 )
 from oryon.model.decoder import DecoderConfig
-from oryon.model.fusion import FusionConfig, TextVisualFusion, shifted_window_mask
+from oryon.model.fusion import MASKED, FusionConfig, TextVisualFusion, shifted_window_mask
 from oryon.model.pretrained import load_catseg_heads, map_catseg_key, pretrained_path
 
 torch.set_num_threads(2)
@@ -121,7 +121,7 @@ def test_catseg_checkpoint_maps_clip_fusion_and_decoder(tiny_weights, tmp_path):
     }
     own = model.trainable_state_dict()
     ckpt = {f"sem_seg_head.predictor.{k}": torch.randn(own[v].shape, generator=g) for k, v in names.items()}
-    ckpt["sem_seg_head.predictor.transformer.layers.0.attention.MLP.0.weight"] = torch.randn(4, 4)  # not mapped
+    ckpt["sem_seg_head.predictor.transformer.layers.0.attention.MLP.0.weight"] = torch.randn(4, 4)  # wrong shape
     ckpt["sem_seg_head.predictor.transformer.decoder1.up.weight"] = torch.randn(3, 3, 2, 2)  # wrong shape
     ckpt.update({f"sem_seg_head.predictor.clip_model.{k}": v + 1.0 for k, v in clip_sd.items() if v.is_floating_point()})
     torch.save({"model": ckpt, "iteration": 10}, tmp_path / "catseg.pth")
@@ -226,7 +226,7 @@ def test_shifted_window_mask_blocks_wrapped_neighbours():
     assert m.shape == (4, 4, 4)
     assert (m.diagonal(dim1=1, dim2=2) == 0).all()
     assert (m[0] == 0).all()  # the top-left window is not wrapped
-    assert torch.isinf(m[3]).sum() > 0  # the bottom-right one mixes wrapped rows / columns
+    assert (m[3] == MASKED).sum() > 0  # the bottom-right one mixes wrapped rows / columns
 
 
 def test_checkpoint_roundtrip_and_mismatch(tmp_path):
