@@ -1,10 +1,12 @@
 """Inference cost per pair on this machine, per stage, for the lite and paper presets.
 
-    .venv/bin/python scripts/bench_inference.py [--repeats 3] [--presets lite paper]
+    .venv/bin/python scripts/bench_inference.py [--repeats 3] [--presets lite paper] [--dtypes fp32 bf16]
 
 The paper preset runs with random weights (no CLIP / Swin weights can be had offline): its timings
-are those of the real architecture, its poses are meaningless. Training cost is read from
-runs/train-lite/train_log.json when present.
+are those of the real architecture (CLIP ViT-L/14-336 + Swin-B), its poses are meaningless. It is
+timed per encoder precision (``--dtypes``, forced, whatever "auto" would pick here) and with the
+text embeddings of the prompt computed (a new prompt) or taken from the per-prompt cache (the same
+prompt on the next pair). Training cost is read from runs/train-lite/train_log.json when present.
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from oryon.config import PipelineConfig
 from oryon.demo import load_example
 from oryon.matching import match_features
 from oryon.model import create_model
+from oryon.model.oryon import bf16_supported, resolve_encoder_dtype
 from oryon.pipeline import resize_mask, solve_pose
 
 
@@ -33,14 +36,22 @@ def timed(fn, repeats):
     return out, float(np.median(t))
 
 
+def encode_text_uncached(model, prompt: str):
+    """Text features of a prompt the encoder has not seen (its per-prompt cache emptied first)."""
+    model.text_encoder.__dict__.get("_cache", {}).clear()
+    return model.encode_text([prompt])
+
+
 @torch.no_grad()
-def bench(preset: str, repeats: int) -> dict:
+def bench(preset: str, repeats: int, dtype: str = "fp32") -> dict:
     anchor, query, info = load_example()
     model = create_model(preset, "oryon-lite" if preset == "lite" else None).eval()
+    model.set_encoder_dtype(dtype)
     img = lambda v: torch.from_numpy(v.rgb).permute(2, 0, 1)[None].float() / 255  # noqa: E731
     enc_a, t_img = timed(lambda: model.encode_images(img(anchor)), repeats)
     enc_q = model.encode_images(img(query))
-    text, t_txt = timed(lambda: model.encode_text([info["prompt"]]), repeats)
+    text, t_txt = timed(lambda: encode_text_uncached(model, info["prompt"]), repeats)
+    _, t_txt_cached = timed(lambda: model.encode_text([info["prompt"]]), repeats)
     out, t_head = timed(lambda: model.forward_features(enc_a, enc_q, text), repeats)
     cfg = PipelineConfig(model=preset)
     feats_a, feats_q = out["feats_a"][0].numpy(), out["feats_q"][0].numpy()
@@ -51,25 +62,33 @@ def bench(preset: str, repeats: int) -> dict:
     matches, t_match = timed(lambda: match_features(feats_a, feats_q, cell_a, cell_q, anchor.size, query.size,
                                                     cfg.matching), repeats)
     _, t_reg = timed(lambda: solve_pose(matches, anchor, query, mask_a, mask_q, cfg), repeats)
-    return {"preset": preset, "trainable_parameters": model.num_trainable_parameters(),
+    rest = t_head + t_match + t_reg
+    return {"preset": preset, "encoder_dtype": dtype, "trainable_parameters": model.num_trainable_parameters(),
             "image_encoder_s_per_image": t_img, "text_encoder_s_per_prompt": t_txt,
-            "fusion_decoder_s_per_pair": t_head, "matching_s": t_match, "registration_s": t_reg,
-            "total_s_per_pair": 2 * t_img + t_txt + t_head + t_match + t_reg,
-            "threads": torch.get_num_threads()}
+            "text_cached_s": t_txt_cached, "fusion_decoder_s_per_pair": t_head, "matching_s": t_match,
+            "registration_s": t_reg, "total_s_per_pair": 2 * t_img + t_txt + rest,
+            "total_cached_s_per_pair": 2 * t_img + t_txt_cached + rest, "threads": torch.get_num_threads()}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--presets", nargs="+", default=["lite", "paper"])
+    ap.add_argument("--dtypes", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"],
+                    help="encoder precisions to time for the paper preset (lite: fp32)")
     a = ap.parse_args()
-    rows = [bench(p, a.repeats) for p in a.presets]
-    print("| preset | trainable params | image enc. (s/img) | text enc. (s) | fusion+decoder (s/pair) | matching (s) | registration (s) | total (s/pair) |")
-    print("| --- | --: | --: | --: | --: | --: | --: | --: |")
+    rows = [bench(p, a.repeats, d) for p in a.presets for d in (a.dtypes if p == "paper" else ["fp32"])]
+    print("| preset | encoders | trainable params | image enc. (s/img) | text enc. (s) | text, cached (s) | "
+          "fusion+decoder (s/pair) | matching (s) | registration (s) | total (s/pair) | total, text cached (s/pair) |")
+    print("| --- | --- | --: | --: | --: | --: | --: | --: | --: | --: | --: |")
     for r in rows:
-        print(f"| {r['preset']} | {r['trainable_parameters'] / 1e6:.2f} M | {r['image_encoder_s_per_image']:.3f} | "
-              f"{r['text_encoder_s_per_prompt']:.3f} | {r['fusion_decoder_s_per_pair']:.3f} | {r['matching_s']:.3f} | "
-              f"{r['registration_s']:.3f} | {r['total_s_per_pair']:.2f} |")
+        print(f"| {r['preset']} | {r['encoder_dtype']} | {r['trainable_parameters'] / 1e6:.2f} M | "
+              f"{r['image_encoder_s_per_image']:.3f} | {r['text_encoder_s_per_prompt']:.3f} | {r['text_cached_s']:.4f} | "
+              f"{r['fusion_decoder_s_per_pair']:.3f} | {r['matching_s']:.3f} | {r['registration_s']:.3f} | "
+              f"{r['total_s_per_pair']:.2f} | {r['total_cached_s_per_pair']:.2f} |")
+    cpu = torch.device("cpu")
+    print(f"\n{torch.get_num_threads()} threads; native bf16 on this CPU: {bf16_supported(cpu)}; "
+          f"encoder_dtype=auto picks {resolve_encoder_dtype('auto', cpu, 'clip_swin') or 'fp32'} for the paper preset")
     log = Path("runs/train-lite/train_log.json")
     if log.is_file():
         t = json.loads(log.read_text())

@@ -255,3 +255,37 @@ def test_pixels_to_grid():
     assert np.allclose(g[2], [95.5, 95.5])  # image centre -> grid centre
     assert np.allclose(grid_to_pixels(g, (192, 192), (480, 640)), uv)
     assert torch.allclose(pixels_to_grid(torch.tensor(uv), (480, 640), (192, 192)), torch.tensor(g))
+
+
+def test_text_embeddings_are_cached_per_prompt(tiny_weights):
+    _, _, weights = tiny_weights
+    model = create_model(tiny_config(), encoder_weights=weights).eval()
+    calls = []
+    encode = model.text_encoder.encode_sentences
+    model.text_encoder.encode_sentences = lambda s: calls.append(len(s)) or encode(s)
+    first = model.encode_text(["red mug"])
+    again = model.encode_text(["red mug"])
+    both = model.encode_text(["blue plate", "red mug"])
+    assert calls == [4, 4]  # 4 templates of "red mug", then only the new prompt
+    assert torch.equal(first, again) and torch.equal(both[1], first[0])
+    fresh = create_model(tiny_config(), encoder_weights=weights).eval()
+    assert torch.allclose(fresh.encode_text(["blue plate"])[0], both[0], atol=1e-6)
+
+
+def test_encoder_dtype_setting(tiny_weights):
+    from oryon.model.oryon import resolve_encoder_dtype
+
+    _, _, weights = tiny_weights
+    model = create_model(tiny_config(), encoder_weights=weights).eval()
+    imgs = torch.rand(1, 3, 48, 64)
+    ref = model.encode_images(imgs)
+    assert model.set_encoder_dtype("bf16") == torch.bfloat16
+    low = model.encode_images(imgs)
+    assert low.visual.dtype == torch.float32 and not torch.equal(low.visual, ref.visual)
+    assert torch.allclose(low.visual, ref.visual, atol=0.1 * ref.visual.abs().max().item())
+    assert model.encode_text(["red mug"]).dtype == torch.float32
+    assert model.fusion.visual_proj.weight.dtype == torch.float32  # fusion + decoder stay fp32
+    assert model.set_encoder_dtype("fp32") is None and torch.equal(model.encode_images(imgs).visual, ref.visual)
+    assert resolve_encoder_dtype("auto", torch.device("cpu"), "lite") is None
+    with pytest.raises(OryonInputError):
+        model.set_encoder_dtype("fp8")

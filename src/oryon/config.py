@@ -21,6 +21,8 @@ class PipelineConfig:
     checkpoint: fusion + decoder weights for a preset (default: the shipped ones for "lite").
     clip_weights, swin_weights, catseg_weights: frozen weights of the "paper" preset (local files,
         or an open_clip tag / "torchvision" where the machine is online).
+    encoder_dtype: "auto" | "bf16" | "fp32": precision of the frozen encoders (autocast); "auto" is
+        bf16 for the paper preset where the device runs bf16 natively, else fp32.
     mask_threshold: sigmoid probability above which a pixel is on the object.
     min_mask_pixels: fewer predicted object pixels (at feature resolution) means "object not found".
     min_inliers: a registration backed by fewer inlier matches is reported as a failure, not a pose.
@@ -32,6 +34,7 @@ class PipelineConfig:
     swin_weights: str | None = None
     catseg_weights: str | None = None
     device: str = "cpu"
+    encoder_dtype: str = "auto"
     mask_threshold: float = 0.5
     min_mask_pixels: int = 20
     min_inliers: int = 6

@@ -125,6 +125,7 @@ class OryonPipeline:
         self.cfg = cfg or PipelineConfig()
         self.device = torch.device(self.cfg.device)
         self.model = model.to(self.device).eval()
+        self.model.set_encoder_dtype(self.cfg.encoder_dtype)
 
     @classmethod
     def from_pretrained(cls, name_or_path: str = "lite", cfg: PipelineConfig | None = None,

@@ -191,7 +191,7 @@ class TextEncoder(_Frozen):
     def encode_sentences(self, sentences: list[str]) -> Tensor:  # pragma: no cover - interface
         raise NotImplementedError
 
-    cache_size = 256  # prompts whose template embeddings are kept
+    cache_size = 64  # prompts whose template embeddings are kept (80 x Dt floats each)
 
     @torch.no_grad()
     def forward(self, prompts: list[str]) -> Tensor:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,6 +34,36 @@ class ModelConfig:
     def output_size(self) -> int:
         """Side of the output feature map (192 by default, 96 without the extra upsampling)."""
         return self.grid * self.decoder.upscale
+
+
+ENCODER_DTYPES = ("auto", "bf16", "fp32")
+
+
+def bf16_supported(device: torch.device) -> bool:
+    """Whether ``device`` runs bfloat16 natively (CUDA with bf16, or a CPU with AVX512-BF16 / AMX);
+    elsewhere bf16 is emulated and slower than fp32 (measured: 6x slower on an AVX2-only CPU)."""
+    if device.type == "cuda":
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    if device.type == "cpu":
+        return torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
+    return False
+
+
+def resolve_encoder_dtype(setting: str, device: torch.device, encoder_kind: str) -> torch.dtype | None:
+    """The autocast dtype of the frozen encoders for an ``encoder_dtype`` setting; None = fp32.
+
+    "auto": bf16 for the paper encoders (CLIP ViT-L + Swin-B, most of the time per pair) where the
+    device supports it natively, else fp32; the lite encoders stay fp32 (its numbers were measured so).
+    """
+    if setting not in ENCODER_DTYPES:
+        raise OryonInputError(f"encoder_dtype must be one of {', '.join(ENCODER_DTYPES)}, got {setting!r}")
+    if setting == "fp32":
+        return None
+    if setting == "bf16":
+        if device.type not in ("cpu", "cuda") or (device.type == "cuda" and not bf16_supported(device)):
+            raise OryonInputError(f"encoder_dtype=bf16: {device} does not support bfloat16")
+        return torch.bfloat16
+    return torch.bfloat16 if encoder_kind == "clip_swin" and bf16_supported(device) else None
 
 
 def pixels_to_grid(uv: np.ndarray | Tensor, image_hw: tuple[int, int], grid_hw: tuple[int, int]):
@@ -74,6 +105,19 @@ class OryonModel(nn.Module):
         self.text_encoder = text_encoder
         self.fusion = TextVisualFusion(f)
         self.decoder = Decoder(d)
+        self.encoder_autocast: torch.dtype | None = None  # set_encoder_dtype; None = fp32
+
+    def set_encoder_dtype(self, setting: str) -> torch.dtype | None:
+        """Run the frozen encoders under autocast ("bf16"), in fp32 ("fp32"), or as "auto" decides
+        (``resolve_encoder_dtype``) for the device the model is on now. Fusion and decoder stay fp32."""
+        device = next(self.parameters()).device
+        self.encoder_autocast = resolve_encoder_dtype(setting, device, self.cfg.encoder.kind)
+        return self.encoder_autocast
+
+    def _encoder_precision(self):
+        if self.encoder_autocast is None:
+            return contextlib.nullcontext()
+        return torch.autocast(next(self.parameters()).device.type, dtype=self.encoder_autocast)
 
     # --------------------------------------------------------------- parameters
     def trainable_modules(self) -> dict[str, nn.Module]:
@@ -94,13 +138,15 @@ class OryonModel(nn.Module):
         """Images (B, 3, H, W) float 0..1 -> frozen encoder outputs."""
         if self.image_encoder is None:
             raise OryonInputError("this model was built without encoders (load_encoders=False)")
-        return self.image_encoder(images)
+        with self._encoder_precision():
+            return self.image_encoder(images).to(dtype=torch.float32)
 
     def encode_text(self, prompts: list[str]) -> Tensor:
         """Prompts (B) -> (B, N_templates, Dt)."""
         if self.text_encoder is None:
             raise OryonInputError("this model was built without encoders (load_encoders=False)")
-        return self.text_encoder(prompts)
+        with self._encoder_precision():
+            return self.text_encoder(prompts).float()
 
     # --------------------------------------------------------------- forward
     def forward(self, images_a: Tensor, images_q: Tensor, prompts: list[str]) -> dict[str, Tensor]:
