@@ -26,8 +26,9 @@ from oryon.model.oryon import bf16_supported, resolve_encoder_dtype
 from oryon.pipeline import resize_mask, solve_pose
 
 
-def timed(fn, repeats):
-    fn()  # warm-up
+def timed(fn, repeats, warmup=True):
+    if warmup:
+        fn()
     t = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -43,14 +44,14 @@ def encode_text_uncached(model, prompt: str):
 
 
 @torch.no_grad()
-def bench(preset: str, repeats: int, dtype: str = "fp32") -> dict:
+def bench(preset: str, repeats: int, dtype: str = "fp32", warmup: bool = True) -> dict:
     anchor, query, info = load_example()
     model = create_model(preset, "oryon-lite" if preset == "lite" else None).eval()
     model.set_encoder_dtype(dtype)
     img = lambda v: torch.from_numpy(v.rgb).permute(2, 0, 1)[None].float() / 255  # noqa: E731
-    enc_a, t_img = timed(lambda: model.encode_images(img(anchor)), repeats)
+    enc_a, t_img = timed(lambda: model.encode_images(img(anchor)), repeats, warmup)
     enc_q = model.encode_images(img(query))
-    text, t_txt = timed(lambda: encode_text_uncached(model, info["prompt"]), repeats)
+    text, t_txt = timed(lambda: encode_text_uncached(model, info["prompt"]), repeats, warmup)
     _, t_txt_cached = timed(lambda: model.encode_text([info["prompt"]]), repeats)
     out, t_head = timed(lambda: model.forward_features(enc_a, enc_q, text), repeats)
     cfg = PipelineConfig(model=preset)
@@ -76,8 +77,10 @@ def main() -> None:
     ap.add_argument("--presets", nargs="+", default=["lite", "paper"])
     ap.add_argument("--dtypes", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"],
                     help="encoder precisions to time for the paper preset (lite: fp32)")
+    ap.add_argument("--no-warmup", action="store_true", help="no untimed first call of the encoders (heavy runs)")
     a = ap.parse_args()
-    rows = [bench(p, a.repeats, d) for p in a.presets for d in (a.dtypes if p == "paper" else ["fp32"])]
+    rows = [bench(p, a.repeats, d, not a.no_warmup) for p in a.presets
+            for d in (a.dtypes if p == "paper" else ["fp32"])]
     print("| preset | encoders | trainable params | image enc. (s/img) | text enc. (s) | text, cached (s) | "
           "fusion+decoder (s/pair) | matching (s) | registration (s) | total (s/pair) | total, text cached (s/pair) |")
     print("| --- | --- | --: | --: | --: | --: | --: | --: | --: | --: | --: |")
