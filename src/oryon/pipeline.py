@@ -106,7 +106,8 @@ def load_model(cfg: PipelineConfig):
         checkpoint = cfg.checkpoint or ("oryon-lite" if cfg.model == "lite" else None)
         if checkpoint is None and cfg.catseg_weights is None:
             raise OryonInputError(f"preset {cfg.model!r} has no trained fusion/decoder: --set checkpoint=FILE "
-                                  "(from `oryon train`) or --set catseg_weights=FILE")
+                                  "(from `oryon import-weights oryon_best.zip` or `oryon train`) "
+                                  "or --set catseg_weights=FILE")
         return create_model(cfg.model, checkpoint, encoder_weights=weights)
     if not Path(cfg.model).is_file():
         raise OryonInputError(f"model {cfg.model!r} is neither a preset ({', '.join(list_presets())}) nor a file")

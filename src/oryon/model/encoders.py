@@ -227,13 +227,13 @@ def create_clip(model_name: str, weights: str | None, state: dict[str, Tensor] |
     if weights is None and state is not None:
         missing, unexpected = model.load_state_dict(state, strict=False)
         if missing or unexpected:
-            raise OryonInputError(f"CLIP tensors do not fit {model_name}: missing {_names(missing)}, "
-                                  f"unexpected {_names(unexpected)}")
+            raise OryonInputError(f"CLIP tensors do not fit {model_name}: missing {key_list(missing)}, "
+                                  f"unexpected {key_list(unexpected)}")
     return model
 
 
-def _names(keys, n: int = 5) -> str:
-    """At most n key names for an error line."""
+def key_list(keys, n: int = 5) -> str:
+    """At most n (sorted) key names for a one-line error message."""
     keys = sorted(keys)
     return ", ".join(keys[:n]) + (f" (+{len(keys) - n} more)" if len(keys) > n else "") if keys else "none"
 
@@ -331,7 +331,7 @@ def create_swin(arch: dict, weights: str | None, state: dict[str, Tensor] | None
     used = tuple(f"features.{i}." for i in range(SWIN_GUIDANCE_STAGES))
     missing = [k for k in missing if not k.endswith("relative_position_index") and k.startswith(used)]
     if missing or unexpected:
-        raise OryonInputError(f"Swin weights do not fit: missing {_names(missing)}, unexpected {_names(unexpected)}")
+        raise OryonInputError(f"Swin weights do not fit: missing {key_list(missing)}, unexpected {key_list(unexpected)}")
     return swin
 
 

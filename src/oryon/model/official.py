@@ -29,7 +29,7 @@ import torch
 from torch import Tensor
 
 from oryon.errors import OryonInputError
-from oryon.model.encoders import load_state_dict_file
+from oryon.model.encoders import key_list, load_state_dict_file
 from oryon.model.fusion import shifted_window_mask
 
 PREFIX = "model."
@@ -134,11 +134,6 @@ class OfficialWeights:
         return out
 
 
-def _names(keys, n: int = 6) -> str:
-    keys = sorted(keys)
-    return ", ".join(keys[:n]) + (f" (+{len(keys) - n} more)" if len(keys) > n else "")
-
-
 def convert_official_state(state: dict[str, Tensor], model, where: str = "checkpoint") -> OfficialWeights:
     """The authors' state dict (keys with ``model.``) -> ``OfficialWeights`` for ``model`` (an
     ``OryonModel`` of the paper architecture; only its fusion / decoder shapes are read).
@@ -150,20 +145,17 @@ def convert_official_state(state: dict[str, Tensor], model, where: str = "checkp
     clip, swin = {}, {}
     for key, value in state.items():
         short = key[len(PREFIX):] if key.startswith(PREFIX) else None
-        if short is None:
-            ignored[key.split(".")[0] + ".*"] = ignored.get(key.split(".")[0] + ".*", 0) + 1
+        if short is None or not short.startswith((CLIP_PREFIX, SWIN_PREFIX, "fusion.", "decoder.")):
+            group = key.split(".")[0] if short is None else PREFIX + short.split(".")[0]
+            ignored[group + ".*"] = ignored.get(group + ".*", 0) + 1  # e.g. the loss or solver modules
         elif short.startswith(CLIP_PREFIX):
             clip[short[len(CLIP_PREFIX):]] = value
         elif short.startswith(SWIN_PREFIX):
             swin[short[len(SWIN_PREFIX):]] = value
-        elif short.startswith(("fusion.", "decoder.")):
+        else:
             m = _ATTN_MASK.fullmatch(short)
-            if m:
-                layer = model.fusion.layers[int(m.group(1))] if int(m.group(1)) < len(model.fusion.layers) else None
-                if layer is None:
-                    unexpected.append(key)
-                    continue
-                blk, grid = layer.shifted_attn, model.cfg.grid
+            if m and int(m.group(1)) < len(model.fusion.layers):
+                blk, grid = model.fusion.layers[int(m.group(1))].shifted_attn, model.cfg.grid
                 ours = shifted_window_mask(grid, grid, blk.ws, blk.shift)
                 if ours.shape != value.shape or not torch.equal(ours, value.float()):
                     misshapen.append(f"{key} (not the mask of a {grid}x{grid} grid, window {blk.ws})")
@@ -175,19 +167,17 @@ def convert_official_state(state: dict[str, Tensor], model, where: str = "checkp
             fitted = _fit_shape(value, own[target].shape)
             if fitted is None:
                 misshapen.append(f"{key} {tuple(value.shape)} (expected {tuple(own[target].shape)})")
+                heads[target] = None  # seen, not missing
                 continue
             heads[target] = fitted.float().contiguous()
-        else:
-            p = PREFIX + short.split(".")[0] + ".*"
-            ignored[p] = ignored.get(p, 0) + 1
     missing = [PREFIX + (oryon_to_official_key(k) or k) for k in own if k not in heads]
     problems = []
     if missing:
-        problems.append(f"missing {_names(missing)}")
+        problems.append(f"missing {key_list(missing)}")
     if unexpected:
-        problems.append(f"unexpected {_names(unexpected)}")
+        problems.append(f"unexpected {key_list(unexpected)}")
     if misshapen:
-        problems.append(f"wrong shape {_names(misshapen)}")
+        problems.append(f"wrong shape {key_list(misshapen)}")
     if problems:
         raise OryonInputError(f"{where}: not the authors' Oryon fusion + decoder: {'; '.join(problems)}")
     return OfficialWeights(heads, clip, swin, ignored)
@@ -209,7 +199,7 @@ def read_official_checkpoint(path: str | Path) -> dict[str, Tensor]:
                 inner = [n for n in names if n.endswith((".ckpt", ".pth", ".pt")) and not n.startswith("__MACOSX")]
                 if len(inner) != 1:
                     raise OryonInputError(f"{path}: expected one .ckpt inside the zip, found {len(inner) or 'none'}"
-                                          + (f" ({_names(inner)})" if inner else ""))
+                                          + (f" ({key_list(inner)})" if inner else ""))
                 with tempfile.TemporaryDirectory() as tmp:
                     extracted = Path(zf.extract(inner[0], tmp))
                     return load_state_dict_file(extracted)
@@ -249,5 +239,5 @@ def _check_clip(clip: dict[str, Tensor], model_name: str, where: str) -> None:
     misshapen = [k for k in ref if k in clip and clip[k].shape != ref[k].shape]
     if missing or unexpected or misshapen:
         raise OryonInputError(
-            f"{where}: {PREFIX}{CLIP_PREFIX}* is not a {model_name} CLIP: missing {_names(missing) or 'none'}; "
-            f"unexpected {_names(unexpected) or 'none'}; wrong shape {_names(misshapen) or 'none'}")
+            f"{where}: {PREFIX}{CLIP_PREFIX}* is not a {model_name} CLIP: missing {key_list(missing)}; "
+            f"unexpected {key_list(unexpected)}; wrong shape {key_list(misshapen)}")
