@@ -143,12 +143,15 @@ class Payload:
     """Stands for any pickled object that is not plain tensors."""
 
 
-def test_pickled_objects_are_refused(tmp_path):
-    torch.save({"model": {"w": torch.zeros(1)}, "extra": Payload()}, tmp_path / "evil.pth")
+def test_pickled_objects_are_never_constructed(tmp_path):
     from oryon.model.encoders import load_state_dict_file
 
-    with pytest.raises(OryonInputError):
-        load_state_dict_file(tmp_path / "evil.pth")
+    torch.save({"model": {"w": torch.ones(2)}, "extra": Payload()}, tmp_path / "evil.pth")
+    assert set(load_state_dict_file(tmp_path / "evil.pth")) == {"w"}  # the payload stays an inert placeholder
+    torch.save({"model": {"w": torch.zeros(1)}, "extra": Payload()}, tmp_path / "old.pth",
+               _use_new_zipfile_serialization=False)
+    with pytest.raises(OryonInputError):  # old-style torch files: plain tensors only
+        load_state_dict_file(tmp_path / "old.pth")
 
 
 def test_lite_encoders_use_bundled_weights():

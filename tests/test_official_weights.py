@@ -156,10 +156,34 @@ def test_import_weights_names_the_keys_that_do_not_fit(tmp_path, capsys, change)
     assert not (tmp_path / "x.safetensors").exists()
 
 
-def test_import_weights_refuses_pickled_objects(tmp_path, capsys):
-    torch.save({"state_dict": layout_state(), "hyper_parameters": Path("x")}, tmp_path / "bad.ckpt")
-    assert main(["import-weights", str(tmp_path / "bad.ckpt"), "--out", str(tmp_path / "x.safetensors")]) == 2
-    assert "weights_only" in capsys.readouterr().err
+class RunsCode:
+    """A pickled object whose unpickling would run a command (creating a marker file)."""
+
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        import os
+
+        return os.system, (f"touch {self.marker}",)
+
+
+def test_import_weights_never_runs_pickled_code(tmp_path):
+    """A checkpoint with pickled objects beside its tensors converts, and the objects never come to life."""
+    marker = tmp_path / "ran"
+    state = layout_state()
+    torch.save({"state_dict": state, "hyper_parameters": RunsCode(marker), "hparams_name": Path("x")},
+               tmp_path / "epoch=0019.ckpt")
+    with pytest.raises(Exception):  # what torch.load(weights_only=True) alone does with it
+        torch.load(tmp_path / "epoch=0019.ckpt", weights_only=True)
+    assert main(["import-weights", str(tmp_path / "epoch=0019.ckpt"), "--out", str(tmp_path / "x.safetensors")]) == 0
+    assert not marker.exists()
+    tensors, _ = read_checkpoint(tmp_path / "x.safetensors")
+    assert torch.equal(tensors["fusion.cost_embed.weight"], state["model.fusion.conv1.weight"])
+    # an old-style (non-zip) torch file with objects is refused, not unpickled
+    torch.save({"state_dict": state, "x": RunsCode(marker)}, tmp_path / "old.ckpt", _use_new_zipfile_serialization=False)
+    assert main(["import-weights", str(tmp_path / "old.ckpt"), "--out", str(tmp_path / "y.safetensors")]) == 2
+    assert not marker.exists()
 
 
 def test_checkpoint_clip_and_swin_tensors_feed_the_encoders(tmp_path):

@@ -135,7 +135,10 @@ def _prepare(images: Tensor, size: int, mean, std) -> Tensor:
 def load_state_dict_file(path: str | Path) -> dict[str, Tensor]:
     """Tensors of a weight file: safetensors, or a torch file read with ``weights_only=True``.
 
-    A top-level ``state_dict`` / ``model`` entry (Lightning / detectron2 checkpoints) is unwrapped.
+    A torch zip file that also pickles other objects (hyper-parameters, callbacks) is read by
+    ``oryon.safe_torch`` instead, which never constructs them; an old-style (non-zip) torch file
+    with such objects is refused. A top-level ``state_dict`` / ``model`` entry (Lightning /
+    detectron2 checkpoints) is unwrapped.
     """
     path = Path(path)
     if not path.is_file():
@@ -146,8 +149,14 @@ def load_state_dict_file(path: str | Path) -> dict[str, Tensor]:
         return load_file(str(path))
     try:
         obj = torch.load(str(path), map_location="cpu", weights_only=True)
-    except Exception as e:  # pickled objects other than tensors are refused on purpose
-        raise OryonInputError(f"cannot read {path} as plain tensors (weights_only): {e}") from None
+    except Exception as e:  # pickled objects other than tensors: never unpickled for real
+        import zipfile
+
+        if not zipfile.is_zipfile(path):
+            raise OryonInputError(f"cannot read {path} as plain tensors (weights_only): {e}") from None
+        from oryon.safe_torch import load_torch_zip_restricted
+
+        obj = load_torch_zip_restricted(path)
     for key in ("state_dict", "model"):
         if isinstance(obj, dict) and isinstance(obj.get(key), dict):
             obj = obj[key]
