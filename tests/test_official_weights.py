@@ -219,3 +219,31 @@ def test_checkpoint_clip_and_swin_tensors_feed_the_encoders(tmp_path):
     assert torch.equal(model2.image_encoder.visual.conv1.weight, other.visual.conv1.weight)
     with pytest.raises(OryonInputError, match="missing"):
         create_swin(TINY_SWIN, None, {k: v for k, v in guidance.items() if not k.startswith("features.4.")})
+
+
+@pytest.mark.filterwarnings("ignore:paper (encoders|guidance)")
+def test_paper_encoders_prepare_images_as_the_authors(tmp_path):
+    """Image -> 224 x 224 bilinear (their loader); -> CLIP size bicubic; -> Swin size bicubic with aligned
+    corners, ImageNet-normalised (their guidance code). Checked on the inputs the two towers receive."""
+    import open_clip
+    import torch.nn.functional as F
+    from test_model import TINY_CLIP, tiny_config
+
+    (tmp_path / "Tiny-CLIP.json").write_text(json.dumps(TINY_CLIP))
+    open_clip.add_model_config(tmp_path / "Tiny-CLIP.json")
+    cfg = tiny_config()
+    assert cfg.encoder.input_size == 224
+    model = create_model(cfg).eval()
+    seen = {}
+    model.image_encoder.visual.conv1.register_forward_pre_hook(lambda m, a: seen.setdefault("clip", a[0]))
+    model.image_encoder.swin_features[0].register_forward_pre_hook(lambda m, a: seen.setdefault("swin", a[0]))
+    img = torch.rand(1, 3, 120, 160)
+    model.encode_images(img)
+    small = F.interpolate(img, size=(224, 224), mode="bilinear", align_corners=False)
+    clip_in = F.interpolate(small, size=(64, 64), mode="bicubic", align_corners=False)
+    swin_in = F.interpolate(small, size=(64, 64), mode="bicubic", align_corners=True)
+    mean, std = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1), torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
+    clip_mean = torch.tensor([0.48145466, 0.4578275, 0.40821073]).view(1, 3, 1, 1)
+    clip_std = torch.tensor([0.26862954, 0.26130258, 0.27577711]).view(1, 3, 1, 1)
+    assert torch.allclose(seen["swin"], (swin_in - mean) / std, atol=1e-5)
+    assert torch.allclose(seen["clip"], (clip_in - clip_mean) / clip_std, atol=1e-5)
