@@ -247,3 +247,15 @@ def test_paper_encoders_prepare_images_as_the_authors(tmp_path):
     clip_std = torch.tensor([0.26862954, 0.26130258, 0.27577711]).view(1, 3, 1, 1)
     assert torch.allclose(seen["swin"], (swin_in - mean) / std, atol=1e-5)
     assert torch.allclose(seen["clip"], (clip_in - clip_mean) / clip_std, atol=1e-5)
+
+
+def test_import_weights_checks_the_clip_tensors(tmp_path, capsys):
+    """CLIP tensors in the checkpoint must be a whole ViT-L/14-336 CLIP (checked on a meta-device model)."""
+    state = layout_state()
+    state["model.vlm.clip_model.visual.conv1.weight"] = torch.zeros(1024, 3, 14, 14)
+    state["model.vlm.clip_model.visual.extra"] = torch.zeros(1)
+    ckpt = lightning_checkpoint(tmp_path / "epoch=0019.ckpt", state)
+    assert main(["import-weights", str(ckpt), "--out", str(tmp_path / "x.safetensors")]) == 2
+    err = capsys.readouterr().err
+    assert "missing ln_final.bias" in err and "(+440 more); unexpected visual.extra" in err
+    assert len(err.strip().splitlines()) == 1

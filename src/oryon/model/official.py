@@ -233,7 +233,7 @@ def _check_clip(clip: dict[str, Tensor], model_name: str, where: str) -> None:
     import open_clip
 
     with torch.device("meta"):
-        ref = open_clip.create_model(model_name, pretrained=None).state_dict()
+        ref = open_clip.create_model(model_name, pretrained=None, device="meta").state_dict()
     missing = [k for k in ref if k not in clip]
     unexpected = [k for k in clip if k not in ref]
     misshapen = [k for k in ref if k in clip and clip[k].shape != ref[k].shape]
