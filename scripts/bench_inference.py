@@ -22,8 +22,9 @@ from oryon.config import PipelineConfig
 from oryon.demo import load_example
 from oryon.matching import match_features
 from oryon.model import create_model
+from oryon.data.images import resize_mask
 from oryon.model.oryon import bf16_supported, resolve_encoder_dtype
-from oryon.pipeline import resize_mask, solve_pose
+from oryon.pipeline import solve_pose
 
 
 def timed(fn, repeats, warmup=True):

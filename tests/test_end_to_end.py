@@ -8,7 +8,8 @@ import pytest
 from oryon.cli import main
 from conftest import requires_catalogs
 from oryon.data import synth
-from oryon.data.bop import BopDataset, image_path, write_json_atomic
+from oryon.data.bop import BopDataset, image_path
+from oryon.io import write_json_atomic
 from oryon.data.pairs import load_pairs, pairs_path
 from oryon.data.scenes import SynthConfig
 from oryon.demo import load_example, pose_error
@@ -68,10 +69,9 @@ def test_estimate_gives_the_pose_of_evaluate(dataset, tmp_path):
                  f"--{side}-intrinsics", str(k_file)]
     code = main(args)
     pose = json.loads((tmp_path / "est" / "pose.json").read_text())
-    if record["T_pred"] is None:
-        assert code == 3 and pose["T_aq"] is None
-    else:
-        assert code == 0 and np.allclose(pose["T_aq"], record["T_pred"], atol=1e-6)
+    # this seeded pair gets a pose from both (the failure path is tested in test_failures_are_results...)
+    assert record["T_pred"] is not None and code == 0
+    assert np.allclose(pose["T_aq"], record["T_pred"], atol=1e-6)
     assert (tmp_path / "est" / "matches.png").is_file() and (tmp_path / "est" / "mask_query.png").is_file()
 
 
@@ -80,7 +80,7 @@ def test_demo_pair_pose_is_correct(pipe, tmp_path):
     result = pipe(anchor, query, info["prompt"])
     assert result.ok, result.reason
     r_err, t_err = pose_error(result.T_aq, np.asarray(info["T_aq_gt"]), np.asarray(info["T_m2c_anchor"])[:3, 3])
-    assert r_err < 10 and t_err < 20
+    assert r_err < 4 and t_err < 8  # README: the shipped model gets it to 1.95 deg and 3.2 mm
     write_outputs(tmp_path, anchor, query, info["prompt"], result, np.asarray(info["model_points"]),
                   np.asarray(info["T_m2c_anchor"]))
     for name in ("pose.json", "masks.png", "matches.png", "pose.png", "model_at_pose.png"):

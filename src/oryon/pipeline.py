@@ -9,6 +9,7 @@ and the Python API::
 """
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,11 +19,16 @@ import numpy as np
 import torch
 
 from oryon.config import PipelineConfig, apply_overrides
-from oryon.data.view import View
+from oryon.data.images import resize_mask, write_mask
+from oryon.data.prompts import check_prompt
+from oryon.data.view import View, depth_unit_hint
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject
-from oryon.matching import Matches, lift_matches, match_features
-from oryon.registration import RegistrationResult, register
+from oryon.io import write_json_atomic
+from oryon.matching import Matches, lift_matches, match_features, match_points
+from oryon.registration import DepthEvidence, RegistrationResult, for_spacing, register
+
+EVIDENCE_POINTS = 2000  # object points per view used to verify a pose: plenty for shares, cheap to project
 
 
 @dataclass
@@ -70,10 +76,10 @@ class PoseResult:
                 f"{sum(self.timings.values()):.2f} s")
 
 
-def resize_mask(mask: np.ndarray, size_hw: tuple[int, int]) -> np.ndarray:
-    """Resize a bool mask to (h, w): a cell is on when at least half of it is covered."""
-    m = cv2.resize(mask.astype(np.float32), (size_hw[1], size_hw[0]), interpolation=cv2.INTER_AREA)
-    return m >= 0.5
+def _subsample(points: np.ndarray, count: int, seed: int) -> np.ndarray:
+    if len(points) <= count:
+        return points
+    return points[np.random.default_rng(seed).choice(len(points), count, replace=False)]
 
 
 def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
@@ -83,31 +89,53 @@ def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, 
     t0 = time.perf_counter()
     P_a, P_q, keep = lift_matches(matches, anchor.depth, anchor.K, query.depth, query.K)
     lifted = matches.subset(keep)
-    clouds = {}
-    if cfg.registration.icp:
+    clouds, rc = {}, for_spacing(cfg.registration, matches.spacing)
+    if rc.icp or rc.verify:
         clouds = {"cloud_a": backproject(anchor.depth, anchor.K, mask_a)[0],
                   "cloud_q": backproject(query.depth, query.K, mask_q)[0]}
-    reg: RegistrationResult = register(P_a, P_q, cfg.registration, **clouds)
+    if rc.verify:
+        clouds["evidence"] = (
+            DepthEvidence(_subsample(clouds["cloud_a"], EVIDENCE_POINTS, rc.seed), anchor.depth, anchor.K, mask_a),
+            DepthEvidence(_subsample(clouds["cloud_q"], EVIDENCE_POINTS, rc.seed), query.depth, query.K, mask_q))
+    reg: RegistrationResult = register(P_a, P_q, rc, **clouds)
     timings["registration"] = time.perf_counter() - t0
     T, reason = reg.T, reg.reason
     if T is not None and reg.inliers.sum() < cfg.min_inliers:
         T, reason = None, f"too few inlier matches ({int(reg.inliers.sum())} < {cfg.min_inliers})"
     if reason and len(lifted) < len(matches):
         reason = f"{reason}; {len(matches) - len(lifted)} of {len(matches)} matches had no depth"
+    if reason:  # the likeliest cause of a failure on good masks: depth in another unit
+        hints = [f"{name}: {h}" for name, view, mask in (("anchor", anchor, mask_a), ("query", query, mask_q))
+                 if (h := depth_unit_hint(np.where(mask, view.depth, 0.0)))]
+        reason = "; ".join([reason, *hints])
     return PoseResult(T, mask_a, mask_q, lifted, reg.inliers, reg.confidence, reason, timings)
+
+
+def check_model_files(cfg: PipelineConfig) -> None:
+    """Fail fast, before any encoder is built or any output written, on an Oryon checkpoint file
+    (cfg.model or cfg.checkpoint) that is damaged or not ours."""
+    from oryon.model import list_presets
+    from oryon.model.factory import read_checkpoint
+    from oryon.model.pretrained import PRETRAINED
+
+    for path in (cfg.model if cfg.model not in list_presets() else None,
+                 cfg.checkpoint if cfg.checkpoint not in PRETRAINED else None):
+        if path is not None and Path(path).is_file():
+            read_checkpoint(path)
 
 
 def load_model(cfg: PipelineConfig):
     """The network named by cfg.model: a preset name or an Oryon checkpoint file."""
     from oryon.model import EncoderWeights, create_model, list_presets, load_checkpoint
 
+    check_model_files(cfg)
     weights = EncoderWeights(clip=cfg.clip_weights, swin=cfg.swin_weights, catseg=cfg.catseg_weights)
     if cfg.model in list_presets():
         checkpoint = cfg.checkpoint or ("oryon-lite" if cfg.model == "lite" else None)
-        if checkpoint is None and cfg.catseg_weights is None:
+        if checkpoint is None:  # CAT-Seg weights only start training: they lack part of fusion and decoder
             raise OryonInputError(f"preset {cfg.model!r} has no trained fusion/decoder: --set checkpoint=FILE "
-                                  "(from `oryon import-weights oryon_best.zip` or `oryon train`) "
-                                  "or --set catseg_weights=FILE")
+                                  "(from `oryon import-weights oryon_best.zip` or `oryon train`; "
+                                  "catseg_weights alone leaves heads untrained)")
         return create_model(cfg.model, checkpoint, encoder_weights=weights)
     if not Path(cfg.model).is_file():
         raise OryonInputError(f"model {cfg.model!r} is neither a preset ({', '.join(list_presets())}) nor a file")
@@ -122,20 +150,29 @@ class OryonPipeline:
         cfg: pipeline settings (matching, registration, mask threshold).
     """
 
-    def __init__(self, model, cfg: PipelineConfig | None = None):
-        self.cfg = cfg or PipelineConfig()
+    def __init__(self, model, cfg: PipelineConfig | None = None, device: str | torch.device | None = None):
+        self.cfg = copy.deepcopy(cfg) if cfg is not None else PipelineConfig()
+        if device is not None:
+            self.cfg.device = str(device)
         self.device = torch.device(self.cfg.device)
         self.model = model.to(self.device).eval()
         self.model.set_encoder_dtype(self.cfg.encoder_dtype)
 
     @classmethod
     def from_pretrained(cls, name_or_path: str = "lite", cfg: PipelineConfig | None = None,
-                        overrides: list[str] | None = None) -> "OryonPipeline":
+                        overrides: list[str] | None = None,
+                        device: str | torch.device | None = None) -> "OryonPipeline":
         """Build from a preset ("lite": the shipped weights; "paper": CLIP + Swin, frozen weights from
-        cfg.clip_weights / swin_weights / catseg_weights) or an Oryon .safetensors checkpoint path."""
-        cfg = cfg or PipelineConfig()
+        cfg.clip_weights / swin_weights / catseg_weights) or an Oryon .safetensors checkpoint path.
+
+        cfg is copied, never changed; overrides ("section.key=value") and device ("cpu", "cuda:0")
+        apply to the copy.
+        """
+        cfg = copy.deepcopy(cfg) if cfg is not None else PipelineConfig()
         cfg.model = name_or_path
         cfg = apply_overrides(cfg, overrides or [])
+        if device is not None:
+            cfg.device = str(device)
         return cls(load_model(cfg), cfg)
 
     def _tensor(self, rgb: np.ndarray) -> torch.Tensor:
@@ -168,19 +205,22 @@ class OryonPipeline:
         """Estimate T_aq of the object named by `prompt`.
 
         masks: optional (H, W) bool masks for anchor and query used instead of the predicted ones
-            (e.g. oracle masks in an evaluation).
+            (e.g. oracle masks in an evaluation). With given masks and geometric descriptors the network
+            is not needed and does not run.
         """
         anchor, query = anchor.validate("anchor"), query.validate("query")
-        if not prompt or not prompt.strip():
-            raise OryonInputError("the prompt is empty")
+        prompt = check_prompt(prompt)
         timings: dict = {}
-        net, timings["network"] = self._network(anchor, query, prompt)
-        grid_a, grid_q = net["prob_a"].shape, net["prob_q"].shape
+        descriptor = self.cfg.matching.descriptor
+        net = None
+        if masks is None or descriptor != "geometric":
+            net, timings["network"] = self._network(anchor, query, prompt)
         if masks is None:
             cell_a, cell_q = net["prob_a"] > self.cfg.mask_threshold, net["prob_q"] > self.cfg.mask_threshold
             mask_a, mask_q = self._image_mask(net["prob_a"], anchor), self._image_mask(net["prob_q"], query)
         else:
             mask_a, mask_q = (np.asarray(m, bool) for m in masks)
+            grid_a, grid_q = (net["prob_a"].shape, net["prob_q"].shape) if net else (mask_a.shape, mask_q.shape)
             cell_a, cell_q = resize_mask(mask_a, grid_a), resize_mask(mask_q, grid_q)
         for name, cells in (("anchor", cell_a), ("query", cell_q)):
             if cells.sum() < self.cfg.min_mask_pixels:
@@ -188,44 +228,67 @@ class OryonPipeline:
                                   f"object not found in the {name} image ({int(cells.sum())} mask cells "
                                   f"< {self.cfg.min_mask_pixels}): check the prompt", timings)
         t0 = time.perf_counter()
-        matches = match_features(net["feats_a"], net["feats_q"], cell_a, cell_q, anchor.size, query.size,
-                                 self.cfg.matching)
+        if descriptor == "visual":
+            matches = match_features(net["feats_a"], net["feats_q"], cell_a, cell_q, anchor.size, query.size,
+                                     self.cfg.matching)
+        else:
+            matches = self._match_shape(anchor, query, mask_a, mask_q, net)
         timings["matching"] = time.perf_counter() - t0
         return solve_pose(matches, anchor, query, mask_a, mask_q, self.cfg, timings)
+
+    def _match_shape(self, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
+                     net: dict | None) -> Matches:
+        """Matches between the masked object clouds by geometric or fused point descriptors."""
+        from oryon.descriptors import object_clouds, point_descriptors
+
+        mc = self.cfg.matching
+        cloud_a, cloud_q = object_clouds(anchor.depth, anchor.K, mask_a, query.depth, query.K, mask_q, mc.geometric)
+        desc = [point_descriptors(cloud, mc.descriptor, mc.geometric.visual_weight,
+                                  None if net is None else net[feats], view.size)
+                for cloud, view, feats in ((cloud_a, anchor, "feats_a"), (cloud_q, query, "feats_q"))]
+        return match_points(desc[0], desc[1], cloud_a, cloud_q, mc)
+
+
+OUTPUT_FILES = ("pose.json", "mask_anchor.png", "mask_query.png", "masks.png", "matches.png", "pose.png",
+                "model_at_pose.png")
 
 
 def write_outputs(out_dir: str | Path, anchor: View, query: View, prompt: str, result: PoseResult,
                   model_points: np.ndarray | None = None, T_m2c_anchor: np.ndarray | None = None,
                   T_gt: np.ndarray | None = None) -> Path:
-    """Write pose.json, both masks and the pictures (masks, matches, pose) into out_dir.
+    """Write pose.json, both masks and the pictures (masks, matches, pose) into out_dir, as one set
+    (`oryon.io.write_file_set`: files of an earlier run are replaced, never mixed with these).
 
     model_points: optional (N, 3) surface points of the object model (mm) and T_m2c_anchor its (4, 4)
         pose in the anchor: the model, coloured by its 3D coordinates, is drawn in the query at
         T_aq @ T_m2c_anchor (as in the paper's figures).
     """
     from oryon import visualization as viz
-    from oryon.data.bop import write_json_atomic, write_mask
+    from oryon.io import write_file_set
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     info = result.to_json() | {"prompt": prompt}
     if T_gt is not None:
         info["T_aq_gt"] = np.asarray(T_gt).tolist()
-    write_json_atomic(out / "pose.json", info)
-    write_mask(out / "mask_anchor.png", result.mask_a)
-    write_mask(out / "mask_query.png", result.mask_q)
-    viz.save_png(out / "masks.png", np.concatenate(
-        [viz.overlay_mask(anchor.rgb, result.mask_a), viz.overlay_mask(query.rgb, result.mask_q)], axis=1))
-    viz.save_png(out / "matches.png", viz.draw_matches(anchor.rgb, query.rgb, result.matches.uv_a,
-                                                       result.matches.uv_q, result.inliers,
-                                                       mask_a=result.mask_a, mask_q=result.mask_q))
-    if result.ok:
-        points_a = backproject(anchor.depth, anchor.K, result.mask_a)[0]
-        lines = [result.summary()]
-        viz.save_png(out / "pose.png", viz.pose_panel(
-            anchor.rgb, query.rgb, result.mask_a, result.mask_q, result.matches.uv_a, result.matches.uv_q,
-            result.inliers, points_a, result.T_aq, query.K, prompt, title_lines=lines, T_aq_gt=T_gt))
-        if model_points is not None and T_m2c_anchor is not None:
-            T_m2c_query = result.T_aq @ np.asarray(T_m2c_anchor)
-            viz.save_png(out / "model_at_pose.png", viz.overlay_coordinates(query.rgb, model_points, T_m2c_query, query.K))
-    return out
+
+    def write(out: Path) -> None:
+        write_mask(out / "mask_anchor.png", result.mask_a)
+        write_mask(out / "mask_query.png", result.mask_q)
+        viz.save_png(out / "masks.png", viz.side_by_side(
+            [viz.overlay_mask(anchor.rgb, result.mask_a), viz.overlay_mask(query.rgb, result.mask_q)]))
+        viz.save_png(out / "matches.png", viz.draw_matches(anchor.rgb, query.rgb, result.matches.uv_a,
+                                                           result.matches.uv_q, result.inliers,
+                                                           mask_a=result.mask_a, mask_q=result.mask_q))
+        if result.ok:
+            points_a = backproject(anchor.depth, anchor.K, result.mask_a)[0]
+            viz.save_png(out / "pose.png", viz.pose_panel(
+                anchor.rgb, query.rgb, result.mask_a, result.mask_q, result.matches.uv_a, result.matches.uv_q,
+                result.inliers, points_a, result.T_aq, query.K, prompt, title_lines=[result.summary()],
+                T_aq_gt=T_gt))
+            if model_points is not None and T_m2c_anchor is not None:
+                T_m2c_query = result.T_aq @ np.asarray(T_m2c_anchor)
+                viz.save_png(out / "model_at_pose.png",
+                             viz.overlay_coordinates(query.rgb, model_points, T_m2c_query, query.K))
+        write_json_atomic(out / "pose.json", info)
+
+    write_file_set(out_dir, OUTPUT_FILES, write, commit_name="pose.json")
+    return Path(out_dir)

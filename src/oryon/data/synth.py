@@ -6,7 +6,8 @@ Layout written:
                                         scene_gt.json, scene_gt_info.json, scene_meta.json
     OUT/pairs/<split>.json              the pair list
 
-Resumable: each scene is written into a hidden temp folder and renamed when complete; complete scenes
+Resumable: OUT/synth-<split>.json records the arguments the split is made with (a rerun with other
+ones is refused, or restarts with `restart=True`); each scene is written into a hidden temp folder and renamed when complete; complete scenes
 are skipped on restart and half-written ones discarded. Every scene depends only on (seed, split, scene id).
 """
 from __future__ import annotations
@@ -16,18 +17,26 @@ import math
 import shutil
 import time
 import zlib
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from oryon.data import bop
-from oryon.data.assets import AssetConfig, cached_catalog_models, copy_models, load_render_model
+from oryon.data.asset_cache import cached_catalog_models, copy_models
+from oryon.data.catalog import AssetConfig
+from oryon.data.images import write_depth, write_image_atomic, write_mask
+from oryon.data.meshes import load_render_model
 from oryon.data.pairs import load_pairs, pair_summary, pairs_path, sample_pairs, save_pairs
 from oryon.data.rendering import Renderer
 from oryon.data.scenes import SynthConfig, render_scene, sample_scene, scene_object_ids
 from oryon.errors import OryonInputError
+from oryon.io import check_output_dir, files_digest, read_json, write_json_atomic
 
-SPLITS = ("train", "test")
+SPLITS = ("train", "val", "test")
+# Which objects each split renders: validation = training objects in new scenes (scenes differ because
+# every scene's random stream depends on the split name), so thresholds are never chosen on test objects.
+OBJECT_SPLIT = {"train": "train", "val": "train", "test": "test"}
 DEPTH_SCALE = 0.1  # mm per depth PNG unit
 
 
@@ -40,7 +49,7 @@ def prepare_models(out_dir: str | Path, asset_config: AssetConfig = AssetConfig(
     src = cached_catalog_models(asset_config, progress=progress)
     dst = Path(out_dir) / "models"
     stamp = dst / "import.json"
-    if not (stamp.is_file() and bop.read_json(stamp) == bop.read_json(src / "import.json")):
+    if not (stamp.is_file() and read_json(stamp) == read_json(src / "import.json")):
         copy_models(src, dst)
     return dst
 
@@ -65,17 +74,17 @@ def write_scene(scene_path: Path, views, meta: dict, rgb_ext: str = "png") -> No
     """Write one rendered scene in BOP layout into `scene_path` (a temp folder)."""
     cams, gts, infos = {}, {}, {}
     for im, v in enumerate(views):
-        bop.write_image_atomic(bop.image_path(scene_path, "rgb", im, ext=rgb_ext), v.rgb)
-        bop.write_depth(bop.image_path(scene_path, "depth", im), v.depth, DEPTH_SCALE)
+        write_image_atomic(bop.image_path(scene_path, "rgb", im, ext=rgb_ext), v.rgb)
+        write_depth(bop.image_path(scene_path, "depth", im), v.depth, DEPTH_SCALE)
         for g, (m, mv) in enumerate(zip(v.masks, v.masks_visib)):
-            bop.write_mask(bop.image_path(scene_path, "mask", im, g), m)
-            bop.write_mask(bop.image_path(scene_path, "mask_visib", im, g), mv)
+            write_mask(bop.image_path(scene_path, "mask", im, g), m)
+            write_mask(bop.image_path(scene_path, "mask_visib", im, g), mv)
         cams[im] = {"cam_K": v.K, "depth_scale": DEPTH_SCALE, "T_w2c": v.T_w2c}
         gts[im] = v.gts
         infos[im] = [bop.gt_info_entry(m, mv, v.depth) for m, mv in zip(v.masks, v.masks_visib)]
     bop.write_scene_camera(scene_path, cams)
     bop.write_scene_gt_info(scene_path, infos)
-    bop.write_json_atomic(scene_path / "scene_meta.json", meta)
+    write_json_atomic(scene_path / "scene_meta.json", meta)
     bop.write_scene_gt(scene_path, gts)  # last: BopDataset lists scenes by their scene_gt.json
 
 
@@ -83,7 +92,7 @@ def render_split_scenes(out_dir: Path, split: str, scene_ids, seed: int, config:
                         objects: dict[int, dict], models_info: dict[int, dict], store: _ModelStore,
                         renderer: Renderer, progress=None) -> tuple[float, int]:
     """Render the missing scenes of `scene_ids`; returns (seconds spent rendering, frames rendered)."""
-    split_ids = sorted(i for i, m in objects.items() if m.get("split") == split)
+    split_ids = sorted(i for i, m in objects.items() if m.get("split") == OBJECT_SPLIT[split])
     render_s, frames = 0.0, 0
     for sid in scene_ids:
         final = bop.scene_dir(out_dir, split, sid)
@@ -110,13 +119,56 @@ def render_split_scenes(out_dir: Path, split: str, scene_ids, seed: int, config:
     return render_s, frames
 
 
+def _fingerprint(split: str, seed: int, config: SynthConfig, asset_config: AssetConfig,
+                 models_from: str | Path | None) -> dict:
+    """What the scenes of a split depend on (not the number of pairs: more pairs only add scenes)."""
+    if models_from is None:
+        models = {"catalogs": asdict(asset_config)}
+    else:
+        src = Path(models_from)
+        if not (src / "objects.json").is_file():
+            raise OryonInputError(f"{src} is not a models folder (no objects.json): make one with `oryon add-object`")
+        models = {"folder": files_digest([src / "objects.json", src / "models_info.json"])}
+    return json.loads(json.dumps({"split": split, "seed": seed, "config": asdict(config), "models": models}))
+
+
+def _claim_folder(out_dir: Path, split: str, fingerprint: dict, restart: bool) -> None:
+    """Refuse (or, with `restart`, wipe) a split made with other arguments; record this run's arguments.
+
+    OUT/synth-<split>.json holds the fingerprint. The models folder is shared by both splits, so other
+    models than those of the other split are refused even with `restart`.
+    """
+    def rendered(name: str) -> bool:
+        return (out_dir / name).is_dir() and any((out_dir / name).iterdir())
+
+    stamp = out_dir / f"synth-{split}.json"
+    for other in out_dir.glob("synth-*.json"):
+        record = read_json(other)
+        if isinstance(record, dict) and other != stamp and rendered(str(record.get("split"))) and record.get("models") != fingerprint["models"]:
+            raise OryonInputError(f"{out_dir} holds a {record.get('split')} split made with other models: "
+                                  "use another folder")
+    old = read_json(stamp) if stamp.is_file() else None
+    if rendered(split) and old != fingerprint:
+        made_elsewhere = not isinstance(old, dict)
+        if not restart:
+            what = ("scenes of unknown arguments" if made_elsewhere else
+                    "scenes made with other " + ", ".join(k for k in fingerprint if old.get(k) != fingerprint[k]))
+            raise OryonInputError(f"{out_dir} holds {split} {what}: use another folder, or --restart to delete "
+                                  f"its {split} scenes and render them again")
+        shutil.rmtree(out_dir / split, ignore_errors=True)
+        pairs_path(out_dir, split).unlink(missing_ok=True)
+    write_json_atomic(stamp, fingerprint)
+
+
 def synthesize(out_dir: str | Path, split: str, n_pairs: int, seed: int = 0, config: SynthConfig = SynthConfig(),
                progress: bool = True, asset_config: AssetConfig = AssetConfig(),
-               models_from: str | Path | None = None) -> dict:
+               models_from: str | Path | None = None, restart: bool = False) -> dict:
     """Render scenes of `split`'s objects until `n_pairs` pairs can be sampled; write BOP data + pairs.
 
     Args:
         models_from: an imported models folder to use (e.g. with user meshes) instead of the catalogs.
+        restart: a folder whose `split` was made with other arguments is wiped and rendered again
+            (without it, such a folder is refused: resuming would mix two datasets).
     Returns a summary: scenes, images, pairs, objects, seconds, frames/s.
     """
     if split not in SPLITS:
@@ -125,6 +177,8 @@ def synthesize(out_dir: str | Path, split: str, n_pairs: int, seed: int = 0, con
         raise OryonInputError(f"the number of pairs must be positive, got {n_pairs}")
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
+    check_output_dir(out_dir, "the output folder")
+    _claim_folder(out_dir, split, _fingerprint(split, seed, config, asset_config, models_from), restart)
     if models_from is None:
         models_dir = prepare_models(out_dir, asset_config, progress=progress)
     else:
@@ -133,8 +187,8 @@ def synthesize(out_dir: str | Path, split: str, n_pairs: int, seed: int = 0, con
             copy_models(models_from, models_dir)
     objects = {int(k): v for k, v in json.loads((models_dir / "objects.json").read_text()).items()}
     models_info = bop.read_models_info(models_dir / "models_info.json")
-    if not any(m.get("split") == split for m in objects.values()):
-        raise OryonInputError(f"no {split} objects in {models_dir / 'objects.json'}")
+    if not any(m.get("split") == OBJECT_SPLIT[split] for m in objects.values()):
+        raise OryonInputError(f"no {OBJECT_SPLIT[split]} objects in {models_dir / 'objects.json'}")
     min_matches = config.min_matches_train if split == "train" else config.min_matches_test
     min_px = int(config.min_px_visib * config.width * config.height / (640 * 480))
     n_scenes = max(config.min_scenes, math.ceil(n_pairs / config.pairs_per_scene))
@@ -172,61 +226,6 @@ def synthesize(out_dir: str | Path, split: str, n_pairs: int, seed: int = 0, con
 
 
 # ---------------------------------------------------------------- inspection
-def _overlay(rgb: np.ndarray, mask: np.ndarray, color=(0, 255, 0), alpha: float = 0.45) -> np.ndarray:
-    out = rgb.astype(np.float32)
-    out[mask] = (1 - alpha) * out[mask] + alpha * np.asarray(color, np.float32)
-    return out.astype(np.uint8)
-
-
-def preview(dataset_dir: str | Path, split: str, out_png: str | Path, n: int = 8, tile_w: int = 320) -> Path:
-    """Contact sheet: n pairs (anchor | query) with the object's visible mask in green and the prompt.
-
-    Without a pair list, n images with every visible mask overlaid in its own colour.
-    """
-    from PIL import Image, ImageDraw
-
-    ds = bop.BopDataset(dataset_dir, split)
-    pp = pairs_path(dataset_dir, split)
-    rows = []
-    if pp.is_file():
-        for p in load_pairs(pp)[:n]:
-            tiles = [_overlay(ds.rgb(s, i), ds.mask_visib(s, i, g)) for s, i, g in
-                     ((p.scene_a, p.im_a, p.gt_idx_a), (p.scene_q, p.im_q, p.gt_idx_q))]
-            rows.append((np.concatenate(tiles, axis=1), f"#{p.pair_id} obj {p.obj_id}: \"{p.prompt}\"  "
-                                                        f"({p.scene_a}/{p.im_a} -> {p.scene_q}/{p.im_q}, {p.n_matches} GT matches)"))
-    else:
-        palette = np.random.default_rng(0).integers(60, 255, (64, 3))
-        for s in ds.scene_ids()[:n]:
-            rgb = ds.rgb(s, 0)
-            for g, ann in enumerate(ds.gt(s, 0)):
-                rgb = _overlay(rgb, ds.mask_visib(s, 0, g), palette[ann["obj_id"] % 64])
-            names = ", ".join(ds.object_name(a["obj_id"]) for a in ds.gt(s, 0))
-            rows.append((rgb, f"scene {s}: {names}"))
-    if not rows:
-        raise OryonInputError(f"nothing to preview in {Path(dataset_dir) / split}")
-    cap_h = 18
-    images = []
-    for img, caption in rows:
-        im = Image.fromarray(img)
-        scale = tile_w * (2 if pp.is_file() else 1) / im.width
-        im = im.resize((round(im.width * scale), round(im.height * scale)), Image.BILINEAR)
-        canvas = Image.new("RGB", (im.width, im.height + cap_h), "white")
-        canvas.paste(im, (0, cap_h))
-        ImageDraw.Draw(canvas).text((4, 3), caption[:110], fill="black")
-        images.append(canvas)
-    cols = 1 if pp.is_file() else 2
-    w = max(i.width for i in images)
-    h = max(i.height for i in images)
-    n_rows = math.ceil(len(images) / cols)
-    sheet = Image.new("RGB", (w * cols, h * n_rows), "white")
-    for k, im in enumerate(images):
-        sheet.paste(im, ((k % cols) * w, (k // cols) * h))
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    sheet.save(out_png)
-    return out_png
-
-
 def stats(dataset_dir: str | Path, split: str, measure_fps: bool = True) -> dict:
     """Dataset statistics; optionally the rendering throughput on two frames of a fresh scene."""
     ds = bop.BopDataset(dataset_dir, split)

@@ -15,52 +15,58 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from oryon.baselines.fpfh import FpfhBaselineConfig
 from oryon.config import PipelineConfig
-from oryon.data.bop import BopDataset, read_json, write_json_atomic
-from oryon.errors import OryonInputError
+from oryon.data.bop import BopDataset, scene_dir
+from oryon.errors import OryonInputError, warn
+from oryon.io import check_output_dir, files_digest, read_json, write_json_atomic
+from oryon.settings import setting, validate_settings
 
-METHODS = ("oryon", "sift", "xfeat", "gt-corr")
+METHODS = ("oryon", "sift", "xfeat", "fpfh", "gt-corr")
 PRIORS = ("predicted", "oracle")
 PROMPTS = ("full", "name", "misleading", "object")
+SOLVER_LABELS = {"spectral": "Spectral", "ransac": "RANSAC"}
 
 
 @dataclass
 class EvalConfig:
     """What to evaluate. `prior` is the mask that restricts matching (GT visible masks for `oracle`,
-    Oryon's predicted masks for `predicted`); gt-corr always uses oracle masks."""
+    Oryon's predicted masks for `predicted`); gt-corr always uses oracle masks. The model, the solver and
+    every other pipeline setting live in `pipeline` (one home: `--model` and `--solver` set them)."""
 
-    method: str = "oryon"
-    prior: str = "predicted"
-    solver: str = "spectral"
-    prompt: str = "full"
-    model: str = "lite"
-    limit: int | None = None
-    workers: int = 2
+    method: str = setting("oryon", choices=METHODS)
+    prior: str = setting("predicted", choices=PRIORS)
+    prompt: str = setting("full", choices=PROMPTS)
+    limit: int | None = setting(None, ge=1)
+    workers: int = setting(2, ge=1)
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
+    fpfh: FpfhBaselineConfig = field(default_factory=FpfhBaselineConfig)
+
+    def __post_init__(self) -> None:
+        validate_settings(self)
 
     def validate(self) -> "EvalConfig":
-        for name, value, allowed in (("method", self.method, METHODS), ("prior", self.prior, PRIORS),
-                                     ("prompt", self.prompt, PROMPTS)):
-            if value not in allowed:
-                raise OryonInputError(f"unknown {name} {value!r}, choose one of {allowed}")
-        defaults = PipelineConfig()
-        for name, top, inner, default in (("model", self.model, self.pipeline.model, defaults.model),
-                                          ("solver", self.solver, self.pipeline.registration.solver,
-                                           defaults.registration.solver)):
-            if inner not in (top, default):
-                raise OryonInputError(f"pipeline {name} {inner!r} conflicts with --{name} {top!r}: use --{name}")
-        self.pipeline.model = self.model
-        self.pipeline.registration.solver = self.solver
+        validate_settings(self)
         self.pipeline.registration.__post_init__()
         return self
 
+    @property
+    def uses_network(self) -> bool:
+        """Whether the network runs: Oryon itself, or any method on predicted masks."""
+        return self.method == "oryon" or self.prior == "predicted" and self.method != "gt-corr"
+
     def table_row(self) -> dict:
         """This experiment's labels for `results_table` (method, mask prior, solver)."""
-        method = {"oryon": "Oryon", "sift": "SIFT", "xfeat": "XFeat+LighterGlue", "gt-corr": "GT corr."}[self.method]
+        names = {"oryon": "Oryon", "sift": "SIFT", "xfeat": "XFeat+LighterGlue", "fpfh": "FPFH", "gt-corr": "GT corr."}
+        method, pc = names[self.method], self.pipeline
+        if self.method == "oryon":
+            parts = [pc.matching.descriptor] + ["verify"] * pc.registration.verify + ["ICP"] * pc.registration.icp
+            method += f" ({', '.join(parts)})"
         if self.prompt != "full":
             method += f" (prompt: {self.prompt})"
         mask = "Oracle" if self.method == "gt-corr" or self.prior == "oracle" else "Predicted"
-        return {"method": method, "mask": mask, "solver": {"spectral": "Spectral", "ransac": "RANSAC"}[self.solver]}
+        solver = "RANSAC + ICP (Open3D)" if self.method == "fpfh" else SOLVER_LABELS[pc.registration.solver]
+        return {"method": method, "mask": mask, "solver": solver}
 
 
 class _Worker:
@@ -73,14 +79,13 @@ class _Worker:
         self.cfg = cfg
         self.metrics_cfg = MetricsConfig()
         self.objects: dict = {}
-        needs_net = cfg.method == "oryon" or cfg.prior == "predicted" and cfg.method != "gt-corr"
         self.pipe = None
-        if needs_net:
+        if cfg.uses_network:
             from oryon.pipeline import OryonPipeline
 
-            self.pipe = OryonPipeline.from_pretrained(cfg.model, cfg=cfg.pipeline)
+            self.pipe = OryonPipeline.from_pretrained(cfg.pipeline.model, cfg=cfg.pipeline)
         self.matcher = None
-        if cfg.method != "oryon":
+        if cfg.method not in ("oryon", "fpfh"):
             from oryon.baselines import make_matcher
 
             self.matcher = make_matcher("gt" if cfg.method == "gt-corr" else cfg.method)
@@ -100,7 +105,7 @@ class _Worker:
         from oryon.data.pairs import gt_correspondences
         from oryon.data.prompts import prompt_variant
         from oryon.metrics import camera_distance, pair_ious, score_relative_pose
-        from oryon.pipeline import solve_pose
+        from oryon.pipeline import PoseResult, solve_pose
 
         cfg, ds = self.cfg, self.ds
         t_start = time.perf_counter()
@@ -120,10 +125,18 @@ class _Worker:
                 mask_a, mask_q = self.pipe.predict_masks(view_a, view_q, prompt)
             timings["network"] = time.perf_counter() - t0
             t0 = time.perf_counter()
-            gt_uv = gt_correspondences(ds, pair) if self.matcher.needs_gt else None
-            matches = self.matcher(view_a.rgb, view_q.rgb, mask_a, mask_q, gt_uv=gt_uv)
-            timings["matching"] = time.perf_counter() - t0
-            result = solve_pose(matches, view_a, view_q, mask_a, mask_q, cfg.pipeline, {})
+            if cfg.method == "fpfh":
+                from oryon.baselines.fpfh import fpfh_registration
+
+                matches, reg = fpfh_registration(view_a.depth, view_a.K, mask_a, view_q.depth, view_q.K, mask_q,
+                                                 cfg.fpfh)
+                result = PoseResult(reg.T, mask_a, mask_q, matches, reg.inliers, reg.confidence, reg.reason,
+                                    {"registration": time.perf_counter() - t0})
+            else:
+                gt_uv = gt_correspondences(ds, pair) if self.matcher.needs_gt else None
+                matches = self.matcher(view_a.rgb, view_q.rgb, mask_a, mask_q, gt_uv=gt_uv)
+                timings["matching"] = time.perf_counter() - t0
+                result = solve_pose(matches, view_a, view_q, mask_a, mask_q, cfg.pipeline, {})
         timings.update(result.timings)
 
         t0 = time.perf_counter()
@@ -167,6 +180,44 @@ def _pair_file(out: Path, pair) -> Path:
     return out / "pairs" / f"{pair.pair_id:06d}.json"
 
 
+def _dataset_digest(ds: BopDataset, pairs_file: Path) -> str:
+    """Fingerprint of what the pairs are scored on: the models' info and the GT and cameras of every
+    scene the pair list uses (cheap: JSON files only)."""
+    from oryon.data.pairs import load_pairs
+
+    scenes = sorted({s for p in load_pairs(pairs_file) for s in (p.scene_a, p.scene_q)})
+    files = [ds.models_dir / "models_info.json"]
+    for sid in scenes:
+        folder = scene_dir(ds.root, ds.split, sid)
+        files += [folder / "scene_gt.json", folder / "scene_camera.json"]
+    return files_digest(files)
+
+
+def _reusable(path: Path, pair) -> bool:
+    """True when a per-pair result from an earlier run is complete; a damaged one is removed (with a
+    warning) so that it is computed again."""
+    if not path.is_file():
+        return False
+    try:
+        record = read_json(path)
+        ok = isinstance(record, dict) and record.get("pair_id") == pair.pair_id and isinstance(record.get("timings"), dict)
+    except OryonInputError:
+        ok = False
+    if not ok:
+        warn(f"{path} is damaged: computing this pair again")
+        path.unlink()
+    return ok
+
+
+def _fuller_summary(out: Path, n_pairs: int) -> int | None:
+    """The pair count of an existing summary.json covering more pairs than this run, else None."""
+    try:
+        n_old = read_json(out / "summary.json").get("n_pairs", 0) if (out / "summary.json").is_file() else 0
+    except (OryonInputError, AttributeError):
+        return None
+    return int(n_old) if isinstance(n_old, int) and n_old > n_pairs else None
+
+
 def evaluate(data_root: str | Path, out_dir: str | Path, cfg: EvalConfig | None = None, split: str = "test",
              pairs_file: str | Path | None = None, progress: bool = True) -> dict:
     """Evaluate `cfg.method` on the pairs of `split` and write per-pair JSONs, summary, table and plots."""
@@ -181,14 +232,24 @@ def evaluate(data_root: str | Path, out_dir: str | Path, cfg: EvalConfig | None 
     if not pairs_file.is_file():
         raise OryonInputError(f"no pair list {pairs_file}: make one with `oryon synth` or oryon.data.pairs.save_pairs")
     pairs = load_pairs(pairs_file)[: cfg.limit]
-    BopDataset(data_root, split)  # fail early on a wrong dataset path
+    ds = BopDataset(data_root, split)  # fail early on a wrong dataset path
+    check_output_dir(out)
+    if cfg.uses_network:
+        from oryon.pipeline import check_model_files
+
+        check_model_files(cfg.pipeline)
     (out / "pairs").mkdir(parents=True, exist_ok=True)
     run_id = {"config": {k: v for k, v in asdict(cfg).items() if k not in ("limit", "workers")},
-              "data": str(data_root.resolve()), "split": split, "pairs_file": str(pairs_file.resolve())}
-    if (out / "config.json").is_file() and read_json(out / "config.json") != run_id:
-        raise OryonInputError(f"{out} holds results of another configuration or dataset: use another --out")
+              # where the dataset and pair list are (`oryon report` reads them) and what they hold
+              "data": str(data_root.resolve()), "split": split, "pairs_file": str(pairs_file.resolve()),
+              "pairs_sha256": files_digest([pairs_file]), "data_sha256": _dataset_digest(ds, pairs_file)}
+    if (out / "config.json").is_file():
+        old = read_json(out / "config.json")
+        if old != run_id:
+            what = [k for k in run_id if not isinstance(old, dict) or old.get(k) != run_id[k]]
+            raise OryonInputError(f"{out} holds results of another {', '.join(what)}: use another --out")
     write_json_atomic(out / "config.json", run_id)
-    todo = [(p, str(_pair_file(out, p))) for p in pairs if not _pair_file(out, p).is_file()]
+    todo = [(p, str(_pair_file(out, p))) for p in pairs if not _reusable(_pair_file(out, p), p)]
 
     t0 = time.perf_counter()
     workers = max(1, min(cfg.workers, len(todo)))
@@ -214,6 +275,10 @@ def evaluate(data_root: str | Path, out_dir: str | Path, cfg: EvalConfig | None 
     summary["seconds_per_stage"] = {k: float(np.mean([r["timings"].get(k, 0.0) for r in per_pair])) for k in stage_keys}
     summary["wall_seconds_this_run"] = elapsed
     summary |= cfg.table_row()
+    fuller = _fuller_summary(out, len(pairs))
+    if fuller:  # a --limit run over a finished one: report, but keep the complete results on disk
+        warn(f"kept {out / 'summary.json'} of {fuller} pairs; this run's {len(pairs)} pairs are not saved as summary")
+        return summary
     write_json_atomic(out / "summary.json", summary)
     (out / "table.md").write_text(results_table([summary]))
     sensitivity_plots(per_pair, out)

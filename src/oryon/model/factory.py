@@ -22,6 +22,7 @@ from oryon.model.decoder import DecoderConfig
 from oryon.model.encoders import EncoderConfig, EncoderWeights, build_encoders
 from oryon.model.fusion import FusionConfig
 from oryon.model.oryon import ModelConfig, OryonModel
+from oryon.settings import validate_settings
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 _META_KEY = "oryon_config"
@@ -34,6 +35,8 @@ def list_presets() -> list[str]:
 
 
 def _sub(cls, d: dict, where: str):
+    if not isinstance(d, dict):
+        raise OryonInputError(f"model config section {where!r} must be a JSON object, got {type(d).__name__}")
     names = {f.name for f in dataclasses.fields(cls)}
     bad = set(d) - names
     if bad:
@@ -42,15 +45,20 @@ def _sub(cls, d: dict, where: str):
 
 
 def config_from_dict(d: dict) -> ModelConfig:
+    """A ModelConfig from JSON data; unknown keys or values of the wrong type are input errors."""
+    if not isinstance(d, dict):
+        raise OryonInputError(f"a model config must be a JSON object, got {type(d).__name__}")
     bad = set(d) - {"name", "encoder", "fusion", "decoder"}
     if bad:
         raise OryonInputError(f"unknown model config keys: {', '.join(sorted(bad))}")
-    return ModelConfig(
+    cfg = ModelConfig(
         name=d.get("name", "custom"),
         encoder=_sub(EncoderConfig, d.get("encoder", {}), "encoder"),
         fusion=_sub(FusionConfig, d.get("fusion", {}), "fusion"),
         decoder=_sub(DecoderConfig, d.get("decoder", {}), "decoder"),
     )
+    validate_settings(cfg)  # the fields' types (a JSON file may hold anything)
+    return cfg
 
 
 def config_to_dict(cfg: ModelConfig) -> dict:
@@ -156,12 +164,18 @@ def read_checkpoint(path: str | Path) -> tuple[dict[str, torch.Tensor], ModelCon
     path = Path(path)
     if path.suffix != ".safetensors" or not path.is_file():
         raise OryonInputError(f"checkpoint must be an existing .safetensors file: {path}")
-    with safe_open(str(path), framework="pt") as f:
-        meta = f.metadata() or {}
-        if _META_KEY not in meta:
-            raise OryonInputError(f"{path}: not an Oryon checkpoint (no '{_META_KEY}' metadata)")
-        tensors = {k: f.get_tensor(k) for k in f.keys()}
-    d = json.loads(meta[_META_KEY])
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            meta = f.metadata() or {}
+            if _META_KEY not in meta:
+                raise OryonInputError(f"{path}: not an Oryon checkpoint (no '{_META_KEY}' metadata)")
+            tensors = {k: f.get_tensor(k) for k in f.keys()}
+        d = json.loads(meta[_META_KEY])
+    except OryonInputError:
+        raise
+    except Exception as e:  # safetensors raises its own error types for a damaged header or body
+        reason = (str(e).splitlines() or [type(e).__name__])[0]
+        raise OryonInputError(f"{path}: unreadable checkpoint, corrupt or truncated ({reason})") from None
     if meta.get("format") == "oryon-v1":
         for section, defaults in _V1_DEFAULTS.items():
             d[section] = defaults | d.get(section, {})

@@ -26,8 +26,8 @@ from pathlib import Path
 from torch import Tensor, nn
 
 from oryon.errors import OryonInputError
-from oryon.model.encoders import load_state_dict_file
-from oryon.model.official import catseg_to_official_key, official_to_oryon_key
+from oryon.model.official_keys import catseg_to_official_key, official_to_oryon_key
+from oryon.model.weight_files import load_state_dict_file
 
 CATSEG_PREFIX = "sem_seg_head.predictor."
 
