@@ -410,8 +410,10 @@ def test_intrinsics_for_another_image_size_get_a_warning(files):
 
 def test_failure_reason_names_a_depth_in_the_wrong_unit(files, tmp_path, capsys):
     out = tmp_path / "out"
+    # both depths 10x too far keep the shape, so registration may still succeed: more inliers are asked
+    # for than matches can exist (max_matches 500), so the pose is refused and the reason is explained
     code = main(estimate_args(files, out, **{"--anchor-depth-scale": 1, "--query-depth-scale": 1})
-                + ["--set", "min_inliers=40"])
+                + ["--set", "min_inliers=1000"])
     err = capsys.readouterr().err
     assert "warning: anchor: median depth" in err and "Traceback" not in err
     reason = json.loads((out / "pose.json").read_text())["reason"]

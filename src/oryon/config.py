@@ -22,6 +22,8 @@ class PipelineConfig:
     checkpoint: fusion + decoder weights for a preset (default: the shipped ones for "lite").
     clip_weights, swin_weights, catseg_weights: frozen weights of the "paper" preset (local files,
         or an open_clip tag / "torchvision" where the machine is online).
+    encoder_dtype: "auto" | "bf16" | "fp32": precision of the frozen encoders (autocast); "auto" is
+        bf16 for the paper preset where the device runs bf16 natively, else fp32.
     mask_threshold: sigmoid probability above which a pixel is on the object.
     min_mask_pixels: fewer predicted object pixels (at feature resolution) means "object not found".
     min_inliers: a registration backed by fewer inlier matches is reported as a failure, not a pose.
@@ -33,6 +35,7 @@ class PipelineConfig:
     swin_weights: str | None = None
     catseg_weights: str | None = None
     device: str = setting("cpu", check=torch_device_problem)
+    encoder_dtype: str = setting("auto", choices=("auto", "bf16", "fp32"))
     mask_threshold: float = setting(0.5, gt=0.0, lt=1.0)
     min_mask_pixels: int = setting(20, ge=1)
     min_inliers: int = setting(6, ge=3)  # a rigid transform needs 3 points

@@ -134,7 +134,8 @@ def load_model(cfg: PipelineConfig):
         checkpoint = cfg.checkpoint or ("oryon-lite" if cfg.model == "lite" else None)
         if checkpoint is None:  # CAT-Seg weights only start training: they lack part of fusion and decoder
             raise OryonInputError(f"preset {cfg.model!r} has no trained fusion/decoder: --set checkpoint=FILE "
-                                  "(from `oryon train`; catseg_weights alone leaves heads untrained)")
+                                  "(from `oryon import-weights oryon_best.zip` or `oryon train`; "
+                                  "catseg_weights alone leaves heads untrained)")
         return create_model(cfg.model, checkpoint, encoder_weights=weights)
     if not Path(cfg.model).is_file():
         raise OryonInputError(f"model {cfg.model!r} is neither a preset ({', '.join(list_presets())}) nor a file")
@@ -155,6 +156,7 @@ class OryonPipeline:
             self.cfg.device = str(device)
         self.device = torch.device(self.cfg.device)
         self.model = model.to(self.device).eval()
+        self.model.set_encoder_dtype(self.cfg.encoder_dtype)
 
     @classmethod
     def from_pretrained(cls, name_or_path: str = "lite", cfg: PipelineConfig | None = None,
