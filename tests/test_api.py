@@ -23,8 +23,10 @@ pipe = OryonPipeline.from_pretrained("lite")
 anchor, query, info = load_example()
 result = pipe(anchor, query, info["prompt"])
 renderer = rendering.Renderer()
-# opencv's own import prepends its library folder to LD_LIBRARY_PATH (for subprocesses); not ours to undo
-changed = sorted(k for k in set(env) | set(os.environ) if env.get(k) != os.environ.get(k) and k != "LD_LIBRARY_PATH")
+# opencv's own import prepends its library folder to LD_LIBRARY_PATH (for subprocesses), and Open3D's
+# (geometric descriptors) sets TCM_ENABLE=1, read lazily by its OpenMP runtime; not ours to undo
+changed = sorted(k for k in set(env) | set(os.environ)
+                 if env.get(k) != os.environ.get(k) and k not in ("LD_LIBRARY_PATH", "TCM_ENABLE"))
 report.update(ok=result.ok, env_changed=changed,
               printopts_same=np.get_printoptions() == printopts, infty_patched=hasattr(np, "infty"))
 print(json.dumps(report))

@@ -16,14 +16,14 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "oryon"
 # The first matching prefix decides (a module path like "oryon.data.bop" matches "oryon.data").
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("foundation: conventions, files, datasets",
-     ("oryon.errors", "oryon.io", "oryon.geometry", "oryon.data")),
+     ("oryon.errors", "oryon.settings", "oryon.io", "oryon.safe_torch", "oryon.geometry", "oryon.data")),
     ("stages: network, matching, registration, metrics, baselines",
      ("oryon.model", "oryon.descriptors", "oryon.matching", "oryon.mask_refine", "oryon.registration",
       "oryon.metrics", "oryon.baselines")),
     ("end to end: the pipeline, its settings, pictures",
      ("oryon.config", "oryon.pipeline", "oryon.visualization")),
     ("applications: evaluation, training, demo, command line, web app",
-     ("oryon.evaluation", "oryon.training", "oryon.demo", "oryon.cli", "oryon.app")),
+     ("oryon.evaluation", "oryon.training", "oryon.demo", "oryon.doctor", "oryon.cli", "oryon.app")),
 ]
 PACKAGE_ROOT = "oryon"  # oryon/__init__.py: the lazy public API, allowed to name any layer
 

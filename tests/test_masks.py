@@ -122,9 +122,9 @@ def test_refinement_keeps_the_network_mask_without_depth_or_probability(scene):
 
 
 def test_mask_refine_setting():
-    cfg = apply_overrides(PipelineConfig(), ["mask_refine=depth", "mask_refinement.keep_threshold=0.4"])
-    assert cfg.mask_refine == "depth" and cfg.mask_refinement.keep_threshold == 0.4
-    assert PipelineConfig().mask_refine == "none"
+    assert PipelineConfig().mask_refine == "depth"  # validated on the seed-7 split (README)
+    cfg = apply_overrides(PipelineConfig(), ["mask_refine=none", "mask_refinement.keep_threshold=0.4"])
+    assert cfg.mask_refine == "none" and cfg.mask_refinement.keep_threshold == 0.4
     for bad in (["mask_refine=crf"], ["mask_refinement.keep_threshold=2"]):
         with pytest.raises(OryonInputError):
             apply_overrides(PipelineConfig(), bad)
@@ -136,7 +136,7 @@ def test_pipeline_applies_refinement_to_predicted_masks(scene):
     """predict_masks (the prior of every method) and __call__ return the refined network mask."""
     from oryon.pipeline import OryonPipeline
 
-    pipe = OryonPipeline.from_pretrained("lite", overrides=["mask_refine=depth"])
+    pipe = OryonPipeline.from_pretrained("lite")  # mask_refine=depth by default
     view = _view(scene)
     prob, _ = pipe.predict_probabilities(view, view, "wine bottle")
     expected = refine_mask(prob, view, pipe.cfg.mask_threshold, pipe.cfg.mask_refinement)
@@ -144,7 +144,7 @@ def test_pipeline_applies_refinement_to_predicted_masks(scene):
     assert np.array_equal(mask_a, expected) and np.array_equal(mask_q, expected)
     result = pipe(view, view, "wine bottle")
     assert np.array_equal(result.mask_a, expected) and "mask_refine" in result.timings
-    plain = OryonPipeline(pipe.model)  # mask_refine=none: the thresholded network mask
+    plain = OryonPipeline(pipe.model, PipelineConfig(mask_refine="none"))  # the thresholded network mask
     H, W = scene.depth.shape
     thresholded = cv2.resize(prob, (W, H), interpolation=cv2.INTER_LINEAR) > plain.cfg.mask_threshold
     assert np.array_equal(plain.predict_masks(view, view, "wine bottle")[0], thresholded)

@@ -22,7 +22,7 @@ from oryon.model import (
     save_checkpoint,
 )
 from oryon.model.decoder import DecoderConfig
-from oryon.model.fusion import FusionConfig, TextVisualFusion, shifted_window_mask
+from oryon.model.fusion import MASKED, FusionConfig, TextVisualFusion, shifted_window_mask
 from oryon.model.pretrained import load_catseg_heads, map_catseg_key, pretrained_path
 
 torch.set_num_threads(2)
@@ -121,7 +121,7 @@ def test_catseg_checkpoint_maps_clip_fusion_and_decoder(tiny_weights, tmp_path):
     }
     own = model.trainable_state_dict()
     ckpt = {f"sem_seg_head.predictor.{k}": torch.randn(own[v].shape, generator=g) for k, v in names.items()}
-    ckpt["sem_seg_head.predictor.transformer.layers.0.attention.MLP.0.weight"] = torch.randn(4, 4)  # not mapped
+    ckpt["sem_seg_head.predictor.transformer.layers.0.attention.MLP.0.weight"] = torch.randn(4, 4)  # wrong shape
     ckpt["sem_seg_head.predictor.transformer.decoder1.up.weight"] = torch.randn(3, 3, 2, 2)  # wrong shape
     ckpt.update({f"sem_seg_head.predictor.clip_model.{k}": v + 1.0 for k, v in clip_sd.items() if v.is_floating_point()})
     torch.save({"model": ckpt, "iteration": 10}, tmp_path / "catseg.pth")
@@ -143,12 +143,15 @@ class Payload:
     """Stands for any pickled object that is not plain tensors."""
 
 
-def test_pickled_objects_are_refused(tmp_path):
-    torch.save({"model": {"w": torch.zeros(1)}, "extra": Payload()}, tmp_path / "evil.pth")
+def test_pickled_objects_are_never_constructed(tmp_path):
     from oryon.model.encoders import load_state_dict_file
 
-    with pytest.raises(OryonInputError):
-        load_state_dict_file(tmp_path / "evil.pth")
+    torch.save({"model": {"w": torch.ones(2)}, "extra": Payload()}, tmp_path / "evil.pth")
+    assert set(load_state_dict_file(tmp_path / "evil.pth")) == {"w"}  # the payload stays an inert placeholder
+    torch.save({"model": {"w": torch.zeros(1)}, "extra": Payload()}, tmp_path / "old.pth",
+               _use_new_zipfile_serialization=False)
+    with pytest.raises(OryonInputError):  # old-style torch files: plain tensors only
+        load_state_dict_file(tmp_path / "old.pth")
 
 
 def test_lite_encoders_use_bundled_weights():
@@ -226,7 +229,7 @@ def test_shifted_window_mask_blocks_wrapped_neighbours():
     assert m.shape == (4, 4, 4)
     assert (m.diagonal(dim1=1, dim2=2) == 0).all()
     assert (m[0] == 0).all()  # the top-left window is not wrapped
-    assert torch.isinf(m[3]).sum() > 0  # the bottom-right one mixes wrapped rows / columns
+    assert (m[3] == MASKED).sum() > 0  # the bottom-right one mixes wrapped rows / columns
 
 
 def test_checkpoint_roundtrip_and_mismatch(tmp_path):
@@ -255,3 +258,37 @@ def test_pixels_to_grid():
     assert np.allclose(g[2], [95.5, 95.5])  # image centre -> grid centre
     assert np.allclose(grid_to_pixels(g, (192, 192), (480, 640)), uv)
     assert torch.allclose(pixels_to_grid(torch.tensor(uv), (480, 640), (192, 192)), torch.tensor(g))
+
+
+def test_text_embeddings_are_cached_per_prompt(tiny_weights):
+    _, _, weights = tiny_weights
+    model = create_model(tiny_config(), encoder_weights=weights).eval()
+    calls = []
+    encode = model.text_encoder.encode_sentences
+    model.text_encoder.encode_sentences = lambda s: calls.append(len(s)) or encode(s)
+    first = model.encode_text(["red mug"])
+    again = model.encode_text(["red mug"])
+    both = model.encode_text(["blue plate", "red mug"])
+    assert calls == [4, 4]  # 4 templates of "red mug", then only the new prompt
+    assert torch.equal(first, again) and torch.equal(both[1], first[0])
+    fresh = create_model(tiny_config(), encoder_weights=weights).eval()
+    assert torch.allclose(fresh.encode_text(["blue plate"])[0], both[0], atol=1e-6)
+
+
+def test_encoder_dtype_setting(tiny_weights):
+    from oryon.model.oryon import resolve_encoder_dtype
+
+    _, _, weights = tiny_weights
+    model = create_model(tiny_config(), encoder_weights=weights).eval()
+    imgs = torch.rand(1, 3, 48, 64)
+    ref = model.encode_images(imgs)
+    assert model.set_encoder_dtype("bf16") == torch.bfloat16
+    low = model.encode_images(imgs)
+    assert low.visual.dtype == torch.float32 and not torch.equal(low.visual, ref.visual)
+    assert torch.allclose(low.visual, ref.visual, atol=0.1 * ref.visual.abs().max().item())
+    assert model.encode_text(["red mug"]).dtype == torch.float32
+    assert model.fusion.visual_proj.weight.dtype == torch.float32  # fusion + decoder stay fp32
+    assert model.set_encoder_dtype("fp32") is None and torch.equal(model.encode_images(imgs).visual, ref.visual)
+    assert resolve_encoder_dtype("auto", torch.device("cpu"), "lite") is None
+    with pytest.raises(OryonInputError):
+        model.set_encoder_dtype("fp8")

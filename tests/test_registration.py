@@ -68,7 +68,7 @@ def test_confidence_drops_with_outliers():
 @pytest.mark.parametrize("solver", ["spectral", "ransac"])
 def test_two_points_fail_without_exception(solver):
     P = np.array([[0.0, 0.0, 500.0], [10.0, 0.0, 500.0]])
-    res = register(P, P + 5.0, RegistrationConfig(solver=solver))
+    res = register(P, P + 5.0, RegistrationConfig(solver=solver, icp=False, verify=False))
     assert isinstance(res, RegistrationResult)
     assert res.T is None and not res.success and res.confidence == 0.0
     assert res.reason == "too few correspondences (2 < 3)"
@@ -112,14 +112,15 @@ def _partial_views(rng):
     return src, transform_points(T, seen_q) + rng.normal(0, 0.5, seen_q.shape), T
 
 
-def test_icp_improves_a_perturbed_pose():
+@pytest.mark.parametrize("point_to_plane", [False, True])
+def test_icp_improves_a_perturbed_pose(point_to_plane):
     rng = np.random.default_rng(5)
     src, dst, T = _partial_views(rng)
     # 4 deg about the object centre and 5 mm off
     R = axis_angle_to_R([1.0, -0.5, 0.2], np.radians(4.0))
     T_init = T @ make_T(R, bench.OBJECT_CENTRE - R @ bench.OBJECT_CENTRE + [4.0, -3.0, 0.0])
     rot0, trans0 = bench.pose_errors(T_init, T)
-    rot1, trans1 = bench.pose_errors(icp_refine(T_init, src, dst), T)
+    rot1, trans1 = bench.pose_errors(icp_refine(T_init, src, dst, point_to_plane=point_to_plane), T)
     assert rot1 < 0.5 * rot0 and trans1 < 0.5 * trans0 and rot1 < 1.0 and trans1 < 2.0, (rot0, trans0, rot1, trans1)
 
 
@@ -128,6 +129,6 @@ def test_register_with_icp():
     src, dst, T = _partial_views(rng)
     P_a = src[rng.choice(len(src), 60, replace=False)]
     P_q = transform_points(T, P_a) + rng.normal(0, 3.0, P_a.shape)  # coarse matches
-    res = register(P_a, P_q, RegistrationConfig(icp=True), cloud_a=src, cloud_q=dst)
+    res = register(P_a, P_q, RegistrationConfig(icp=True, verify=False), cloud_a=src, cloud_q=dst)
     _assert_pose(res.T, T, rot_deg=1.0, trans_mm=2.0)
     assert res.success and res.inliers.sum() >= 50

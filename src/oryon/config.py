@@ -12,6 +12,7 @@ from oryon.errors import OryonInputError
 from oryon.mask_refine import MASK_REFINE_MODES, MaskRefineConfig
 from oryon.matching import MatchingConfig
 from oryon.registration import RegistrationConfig
+from oryon.settings import check_setting, setting, torch_device_problem, validate_settings
 
 
 @dataclass
@@ -22,11 +23,14 @@ class PipelineConfig:
     checkpoint: fusion + decoder weights for a preset (default: the shipped ones for "lite").
     clip_weights, swin_weights, catseg_weights: frozen weights of the "paper" preset (local files,
         or an open_clip tag / "torchvision" where the machine is online).
+    encoder_dtype: "auto" | "bf16" | "fp32": precision of the frozen encoders (autocast); "auto" is
+        bf16 for the paper preset where the device runs bf16 natively, else fp32.
     mask_threshold: sigmoid probability above which a pixel is on the object.
     min_mask_pixels: fewer predicted object pixels (at feature resolution) means "object not found".
     min_inliers: a registration backed by fewer inlier matches is reported as a failure, not a pose.
-    mask_refine: "none" (the paper: the thresholded network mask) or "depth" (snap the predicted mask
-        to RGB-D segments, `oryon.mask_refine`; settings in `mask_refinement`). Predicted masks only.
+    mask_refine: "depth" (default: snap the predicted mask to RGB-D segments, `oryon.mask_refine`;
+        settings in `mask_refinement`; chosen on the seed-7 validation split, see README) or "none"
+        (the paper: the thresholded network mask). Predicted masks only.
     """
 
     model: str = "lite"
@@ -34,26 +38,26 @@ class PipelineConfig:
     clip_weights: str | None = None
     swin_weights: str | None = None
     catseg_weights: str | None = None
-    device: str = "cpu"
-    mask_threshold: float = 0.5
-    min_mask_pixels: int = 20
-    min_inliers: int = 6
-    mask_refine: typing.Literal["none", "depth"] = "none"
+    device: str = setting("cpu", check=torch_device_problem)
+    encoder_dtype: str = setting("auto", choices=("auto", "bf16", "fp32"))
+    mask_threshold: float = setting(0.5, gt=0.0, lt=1.0)
+    min_mask_pixels: int = setting(20, ge=1)
+    min_inliers: int = setting(6, ge=3)  # a rigid transform needs 3 points
+    mask_refine: str = setting("depth", choices=MASK_REFINE_MODES)
     mask_refinement: MaskRefineConfig = field(default_factory=MaskRefineConfig)
     matching: MatchingConfig = field(default_factory=MatchingConfig)
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
 
-    def __post_init__(self):
-        if self.mask_refine not in MASK_REFINE_MODES:
-            raise OryonInputError(f"mask_refine must be one of {MASK_REFINE_MODES}, got {self.mask_refine!r}")
+    def __post_init__(self) -> None:
+        validate_settings(self)
 
 
 def _convert(value: str, typ):
     origin = typing.get_origin(typ)
-    if typ is bool:
-        if value.lower() in ("1", "true", "yes", "on"):
+    if typ is bool:  # words only: a number for a switch is more likely a slip than a choice
+        if value.lower() in ("true", "yes", "on"):
             return True
-        if value.lower() in ("0", "false", "no", "off"):
+        if value.lower() in ("false", "no", "off"):
             return False
         raise ValueError(value)
     if typ in (int, float, str):
@@ -90,9 +94,12 @@ def apply_overrides(cfg, overrides: list[str]):
         if dataclasses.is_dataclass(hints[parts[-1]]):
             raise OryonInputError(f"{key!r} is a section: set its fields one by one, e.g. {key}.FIELD=VALUE")
         try:
-            setattr(target, parts[-1], _convert(value, hints[parts[-1]]))
+            converted = _convert(value, hints[parts[-1]])
         except (ValueError, json.JSONDecodeError):
-            raise OryonInputError(f"bad value {value!r} for {key}") from None
+            expected = "true or false" if hints[parts[-1]] is bool else str(hints[parts[-1]]).replace("<class '", "").rstrip("'>")
+            raise OryonInputError(f"bad value {value!r} for {key} (expected {expected})") from None
+        check_setting(key.strip(), converted, hints[parts[-1]], names[parts[-1]].metadata)
+        setattr(target, parts[-1], converted)
         if hasattr(target, "__post_init__"):  # re-run the section's own checks
             target.__post_init__()
     return cfg

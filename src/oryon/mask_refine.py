@@ -1,5 +1,5 @@
-"""Depth-aware mask refinement (`--set mask_refine=depth`): snap a predicted object probability map
-to the RGB-D segments of the view.
+"""Depth-aware mask refinement (`mask_refine=depth`, the default; `--set mask_refine=none` turns it
+off): snap a predicted object probability map to the RGB-D segments of the view.
 
 The network's mask often covers only part of an unseen object, or spills onto a neighbour. Depth
 knows where objects end: a view is split into segments (the supporting plane found by RANSAC on the
@@ -20,7 +20,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from oryon.data.view import View
-from oryon.errors import OryonInputError
+from oryon.settings import setting, validate_settings
 
 MASK_REFINE_MODES = ("none", "depth")
 NOT_SEGMENTED = -1
@@ -54,30 +54,24 @@ class MaskRefineConfig:
     seed: RANSAC sampling seed (the refinement is deterministic).
     """
 
-    work_width: int = 320
-    plane_inlier_mm: float = 6.0
-    plane_normal_deg: float = 25.0
-    plane_iterations: int = 200
-    min_plane_fraction: float = 0.1
-    depth_jump: float = 0.03
-    concave_deg: float = 45.0
-    normal_step_px: int = 2
-    bridge_px: int = 1
-    keep_threshold: float = 0.5
-    holder_threshold: float = 0.35
-    min_segment_px: int = 60
-    max_segment_mm: float = 600.0
-    border_px: int = 4
-    seed: int = 0
+    work_width: int = setting(320, ge=16)
+    plane_inlier_mm: float = setting(6.0, gt=0.0)
+    plane_normal_deg: float = setting(25.0, gt=0.0, le=90.0)
+    plane_iterations: int = setting(200, ge=1)
+    min_plane_fraction: float = setting(0.1, ge=0.0, le=1.0)
+    depth_jump: float = setting(0.03, gt=0.0)
+    concave_deg: float = setting(45.0, gt=0.0, le=180.0)
+    normal_step_px: int = setting(2, ge=1)
+    bridge_px: int = setting(1, ge=0)
+    keep_threshold: float = setting(0.5, ge=0.0, le=1.0)
+    holder_threshold: float = setting(0.35, ge=0.0, le=1.0)
+    min_segment_px: int = setting(60, ge=0)
+    max_segment_mm: float = setting(600.0, gt=0.0)
+    border_px: int = setting(4, ge=0)
+    seed: int = setting(0, ge=0)
 
-    def __post_init__(self):
-        if self.work_width < 16:
-            raise OryonInputError(f"mask_refinement.work_width must be >= 16 px, got {self.work_width}")
-        for name in ("keep_threshold", "holder_threshold"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise OryonInputError(f"mask_refinement.{name} must be in 0..1, got {getattr(self, name)}")
-        if self.plane_iterations < 1 or self.normal_step_px < 1:
-            raise OryonInputError("mask_refinement.plane_iterations and .normal_step_px must be >= 1")
+    def __post_init__(self) -> None:
+        validate_settings(self)
 
 
 @dataclass

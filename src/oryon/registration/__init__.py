@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from oryon.errors import OryonInputError
+from oryon.settings import setting, validate_settings
 from oryon.registration.icp import icp_refine
 from oryon.registration.ransac import ransac_kabsch
 from oryon.registration.result import RegistrationResult, confidence, residuals
@@ -43,38 +44,33 @@ class RegistrationConfig:
         points per view) and scored again.
     """
 
-    solver: str = "ransac"
-    inlier_threshold: float = 10.0
-    ransac_iterations: int = 50000
-    ransac_edge_ratio: float = 0.9
-    seed: int = 0
-    spectral_max_seeds: int = 100
-    spectral_k1: int = 30
-    spectral_k2: int = 20
-    confidence_saturation: int = 50
+    solver: str = setting("ransac", choices=SOLVERS)
+    inlier_threshold: float = setting(10.0, gt=0.0)
+    ransac_iterations: int = setting(50000, ge=1)
+    ransac_edge_ratio: float = setting(0.9, ge=0.0, le=1.0)
+    seed: int = setting(0, ge=0)
+    spectral_max_seeds: int = setting(100, ge=1)
+    spectral_k1: int = setting(30, ge=1)
+    spectral_k2: int = setting(20, ge=1)
+    confidence_saturation: int = setting(50, ge=1)
     icp: bool = True
-    icp_iterations: int = 30
-    icp_max_distance: float = 20.0
-    icp_trim_ratio: float = 0.8
+    icp_iterations: int = setting(30, ge=1)
+    icp_max_distance: float = setting(20.0, gt=0.0)
+    icp_trim_ratio: float = setting(0.8, gt=0.0, le=1.0)
     icp_point_to_plane: bool = True
-    icp_points: int = 2000
-    spacing_factor: float = 1.5
+    icp_points: int = setting(2000, ge=3)
+    spacing_factor: float = setting(1.5, ge=0.0)
     verify: bool = True
-    verify_hypotheses: int = 50
-    verify_tolerance: float = 10.0
-    free_space_weight: float = 1.0
-    verify_flips: int = 3
-    verify_refine: int = 8
-    verify_icp_iterations: int = 10
-    verify_icp_points: int = 500
+    verify_hypotheses: int = setting(50, ge=1)
+    verify_tolerance: float = setting(10.0, gt=0.0)
+    free_space_weight: float = setting(1.0, ge=0.0)
+    verify_flips: int = setting(3, ge=0)
+    verify_refine: int = setting(8, ge=0)
+    verify_icp_iterations: int = setting(10, ge=1)
+    verify_icp_points: int = setting(500, ge=3)
 
     def __post_init__(self) -> None:
-        if self.solver not in SOLVERS:
-            raise OryonInputError(f"unknown registration solver {self.solver!r}, choose one of {SOLVERS}")
-        if self.inlier_threshold <= 0:
-            raise OryonInputError(f"inlier threshold must be positive, got {self.inlier_threshold}")
-        if self.verify_hypotheses < 1 or self.verify_tolerance <= 0:
-            raise OryonInputError("registration.verify_hypotheses must be >= 1 and verify_tolerance positive")
+        validate_settings(self)
 
 
 def for_spacing(cfg: RegistrationConfig, spacing: float | None) -> RegistrationConfig:

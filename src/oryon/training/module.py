@@ -33,6 +33,7 @@ import lightning as L
 import torch
 from torch import Tensor
 
+from oryon.settings import setting, validate_settings
 from oryon.model.encoders import EncodedImage
 from oryon.model.factory import config_to_dict, save_checkpoint
 from oryon.model.losses import LossConfig, OryonLoss
@@ -43,9 +44,12 @@ from oryon.model.oryon import OryonModel
 class OptimConfig:
     """Paper: Adam, lr 1e-4 -> 1e-5 with cosine annealing, weight decay 5e-4."""
 
-    lr: float = 1e-4
-    min_lr: float = 1e-5
-    weight_decay: float = 5e-4
+    lr: float = setting(1e-4, gt=0.0)
+    min_lr: float = setting(1e-5, ge=0.0)
+    weight_decay: float = setting(5e-4, ge=0.0)
+
+    def __post_init__(self) -> None:
+        validate_settings(self)
 
 
 @dataclass
@@ -53,8 +57,11 @@ class AugmentConfig:
     """Each view is flipped independently (as in the authors' code; their colour jitter needs raw
     images, which cached-feature training does not have)."""
 
-    hflip_prob: float = 0.5
-    vflip_prob: float = 0.5
+    hflip_prob: float = setting(0.5, ge=0.0, le=1.0)
+    vflip_prob: float = setting(0.5, ge=0.0, le=1.0)
+
+    def __post_init__(self) -> None:
+        validate_settings(self)
 
 
 def flip_view(sample: dict, view: str, horizontal: bool, vertical: bool) -> dict:
