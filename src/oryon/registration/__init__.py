@@ -1,8 +1,9 @@
 """Robust registration of 3D correspondences: T_aq with P_q ~ T_aq P_a (mm).
 
-`register` dispatches to the spectral solver (default; the paper uses PointDSC, whose weights cannot be
-had offline, so we use its training-free spatial-consistency core with SC2-PCR's second-order
-consistency) or to RANSAC + Kabsch (the paper's ablation baseline), then optionally refines with ICP.
+`register` dispatches to the spectral solver (default, training-free: PointDSC's spatial-consistency core
+with SC2-PCR's second-order consistency), to PointDSC itself (the paper's solver; it needs the released
+3DMatch weights, `registration.pointdsc_weights`) or to RANSAC + Kabsch (the paper's ablation baseline),
+then optionally refines with ICP.
 
 Confidence = sqrt(inlier ratio * min(1, #inliers / confidence_saturation)): a pose backed by few
 inliers, or by a small share of the matches, is not trusted.
@@ -19,7 +20,7 @@ from oryon.registration.ransac import ransac_kabsch
 from oryon.registration.result import RegistrationResult, confidence, residuals
 from oryon.registration.spectral import spectral_registration
 
-SOLVERS = ("spectral", "ransac")
+SOLVERS = ("spectral", "ransac", "pointdsc")
 
 
 @dataclass
@@ -28,6 +29,9 @@ class RegistrationConfig:
 
     inlier_threshold = 10 mm: about 5% of a 100-300 mm tabletop object, and above the error of a match
     localised to one 192 x 192 feature cell (~2.5-3.5 px, 3-5 mm at 0.5-1 m) plus depth noise.
+    pointdsc_weights: the released PointDSC (model_best.pkl with its config.json, or the unzipped
+    `pretrained_models` folder); pointdsc_random_weights runs seeded random weights instead (checks only).
+    PointDSC's own thresholds come from its config.json (metres); inlier_threshold only counts inliers.
     """
 
     solver: str = "spectral"
@@ -42,6 +46,8 @@ class RegistrationConfig:
     icp_iterations: int = 30
     icp_max_distance: float = 20.0
     icp_trim_ratio: float = 0.8
+    pointdsc_weights: str | None = None
+    pointdsc_random_weights: bool = False
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
@@ -68,6 +74,11 @@ def register(
     if cfg.solver == "ransac":
         result = ransac_kabsch(P_a, P_q, cfg.inlier_threshold, cfg.ransac_iterations, cfg.seed,
                                saturation=cfg.confidence_saturation)
+    elif cfg.solver == "pointdsc":
+        from oryon.registration.pointdsc import get_pointdsc, pointdsc_registration  # torch only when asked
+
+        net = get_pointdsc(cfg.pointdsc_weights, cfg.pointdsc_random_weights, cfg.seed)
+        result = pointdsc_registration(P_a, P_q, net, cfg.inlier_threshold, cfg.confidence_saturation)
     else:
         result = spectral_registration(P_a, P_q, cfg.inlier_threshold, max_seeds=cfg.spectral_max_seeds,
                                        k1=cfg.spectral_k1, k2=cfg.spectral_k2,
