@@ -18,6 +18,13 @@ def _add_overrides(p: argparse.ArgumentParser) -> None:
                    help="override a config field, e.g. --set registration.solver=ransac (repeatable)")
 
 
+def pipeline_overrides(overrides: list[str]) -> list[str]:
+    """Evaluation overrides: pipeline sections (`registration.`, `matching.`) may be named without the
+    `pipeline.` prefix, as for `oryon estimate`."""
+    sections = ("registration.", "matching.")
+    return [f"pipeline.{o}" if o.strip().startswith(sections) else o for o in overrides]
+
+
 def cmd_synth(a) -> int:
     from oryon.data.synth import SynthConfig, synthesize
 
@@ -71,7 +78,8 @@ def cmd_evaluate(a) -> int:
     from oryon.config import apply_overrides
 
     cfg = apply_overrides(EvalConfig(method=a.method, prior=a.prior, solver=a.solver, prompt=a.prompt,
-                                     model=a.model, limit=a.limit, workers=a.workers), a.overrides)
+                                     model=a.model, limit=a.limit, workers=a.workers),
+                          pipeline_overrides(a.overrides))
     summary = evaluate(a.data, a.out, cfg, split=a.split)
     print((Path(a.out) / "table.md").read_text())
     print(json.dumps({k: summary[k] for k in ("n_pairs", "n_failed", "seconds_per_pair")}))
@@ -194,7 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="test")
     p.add_argument("--method", default="oryon", choices=["oryon", "sift", "xfeat", "gt-corr"])
     p.add_argument("--prior", default="predicted", choices=["predicted", "oracle"])
-    p.add_argument("--solver", default="spectral", choices=["spectral", "ransac"])
+    p.add_argument("--solver", default="spectral", choices=["spectral", "ransac", "pointdsc"],
+                   help="pointdsc needs --set registration.pointdsc_weights=PATH")
     p.add_argument("--prompt", default="full", choices=["full", "name", "misleading", "object"],
                    help="prompt variant (the paper's prompt ablation)")
     p.add_argument("--model", default="lite", help="preset name or checkpoint path")

@@ -1,4 +1,12 @@
-"""SIFT baseline (paper, Tab. 1 "SIFT + PointDSC"): keypoints inside the mask prior, Lowe ratio test."""
+"""SIFT baseline (paper, Tab. 1 "SIFT + PointDSC") in two modes.
+
+- `ratio` (ours): keypoints detected inside the dilated mask prior, L2 2-NN with Lowe's ratio test,
+  the best `max_matches` by ratio.
+- `paper` (as the Oryon authors ran it, `scripts/evaluation/sift_*.py`): OpenCV SIFT on the whole gray
+  image, keypoints (truncated to integer pixels) kept where the mask is on, each anchor keypoint's
+  nearest query keypoint by d = 0.5 (1 - cos), kept if d < 0.25, no ratio test; then exactly
+  `max_matches` of them drawn uniformly (with replacement when fewer, as their `torch_sample_select`).
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -7,19 +15,29 @@ import cv2
 import numpy as np
 
 from oryon.baselines import Matcher, dilate_mask
+from oryon.errors import OryonInputError
 from oryon.matching import Matches
+
+SIFT_MODES = ("ratio", "paper")
 
 
 @dataclass
 class SiftConfig:
-    ratio: float = 0.8          # Lowe's ratio test
-    max_matches: int = 500      # as Oryon's C
-    mask_dilation: int = 5      # px the prior is grown by, so keypoints on the object border survive
-    max_keypoints: int = 0      # 0 = all
+    mode: str = "ratio"          # "ratio" (ours) or "paper" (the authors' baseline)
+    ratio: float = 0.8           # Lowe's ratio test (ratio mode)
+    max_matches: int = 500       # as Oryon's C
+    mask_dilation: int = 5       # px the prior is grown by, so keypoints on the object border survive (ratio mode)
+    max_keypoints: int = 0       # 0 = all
+    cosine_threshold: float = 0.25  # paper mode: keep matches with 0.5 (1 - cos) below this
+    seed: int = 0                # paper mode: the draw of max_matches matches
+
+    def __post_init__(self) -> None:
+        if self.mode not in SIFT_MODES:
+            raise OryonInputError(f"unknown sift mode {self.mode!r}, choose one of {SIFT_MODES}")
 
 
 class SiftMatcher(Matcher):
-    """OpenCV SIFT + brute-force L2 2-NN matching with the ratio test; scores = 1 - d1 / d2."""
+    """OpenCV SIFT matching in `cfg.mode`; scores = 1 - d1 / d2 (ratio) or 1 - cosine distance (paper)."""
 
     name = "sift"
 
@@ -35,7 +53,20 @@ class SiftMatcher(Matcher):
         kps, desc = self.sift.detectAndCompute(gray, prior)
         return np.array([kp.pt for kp in kps], dtype=np.float64).reshape(-1, 2), desc
 
+    def detect_paper(self, rgb: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Keypoints on the whole image, truncated to integer (u, v), kept where the mask is on."""
+        # The authors load RGB with PIL and convert with COLOR_BGR2GRAY: the same swap here.
+        gray = cv2.cvtColor(rgb, cv2.COLOR_BGR2GRAY)
+        kps, desc = self.sift.detectAndCompute(gray, None)
+        uv = np.array([kp.pt for kp in kps], dtype=np.float64).reshape(-1, 2).astype(np.int64).astype(np.float64)
+        if desc is None or len(uv) == 0:
+            return np.zeros((0, 2)), np.zeros((0, 128), np.float32)
+        keep = mask[uv[:, 1].astype(np.int64), uv[:, 0].astype(np.int64)]
+        return uv[keep], desc[keep]
+
     def _match(self, rgb_a, rgb_q, mask_a, mask_q, gt_uv) -> Matches:
+        if self.cfg.mode == "paper":
+            return self._match_paper(rgb_a, rgb_q, mask_a, mask_q)
         uv_a, desc_a = self.detect(rgb_a, mask_a)
         uv_q, desc_q = self.detect(rgb_q, mask_q)
         if len(uv_a) == 0 or len(uv_q) < 2:
@@ -46,3 +77,21 @@ class SiftMatcher(Matcher):
         ratio = np.array([p[0].distance / max(p[1].distance, 1e-12) for p in pairs])
         good = ratio < self.cfg.ratio
         return Matches(uv_a[ia[good]], uv_q[iq[good]], 1.0 - ratio[good]).top(self.cfg.max_matches)
+
+    def _match_paper(self, rgb_a, rgb_q, mask_a, mask_q) -> Matches:
+        uv_a, desc_a = self.detect_paper(rgb_a, mask_a)
+        uv_q, desc_q = self.detect_paper(rgb_q, mask_q)
+        if len(uv_a) == 0 or len(uv_q) == 0:
+            return Matches.empty()
+        unit_a = desc_a / np.maximum(np.linalg.norm(desc_a, axis=1, keepdims=True), 1e-8)
+        unit_q = desc_q / np.maximum(np.linalg.norm(desc_q, axis=1, keepdims=True), 1e-8)
+        dist = 0.5 * (1.0 - unit_a @ unit_q.T)                     # (Na, Nq) cosine distance in 0..1
+        nearest = dist.argmin(1)
+        best = dist[np.arange(len(uv_a)), nearest]
+        valid = np.nonzero(best < self.cfg.cosine_threshold)[0]
+        if len(valid) == 0:
+            return Matches.empty()
+        rng = np.random.default_rng(self.cfg.seed)
+        n = self.cfg.max_matches
+        pick = valid[rng.choice(len(valid), n, replace=len(valid) < n)]
+        return Matches(uv_a[pick], uv_q[nearest[pick]], 1.0 - best[pick])

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from oryon.baselines.sift import SiftConfig
 from oryon.config import PipelineConfig
 from oryon.data.bop import BopDataset, read_json, write_json_atomic
 from oryon.errors import OryonInputError
@@ -22,12 +23,14 @@ from oryon.errors import OryonInputError
 METHODS = ("oryon", "sift", "xfeat", "gt-corr")
 PRIORS = ("predicted", "oracle")
 PROMPTS = ("full", "name", "misleading", "object")
+SOLVER_LABELS = {"spectral": "Spectral", "ransac": "RANSAC", "pointdsc": "PointDSC"}
 
 
 @dataclass
 class EvalConfig:
     """What to evaluate. `prior` is the mask that restricts matching (GT visible masks for `oracle`,
-    Oryon's predicted masks for `predicted`); gt-corr always uses oracle masks."""
+    Oryon's predicted masks for `predicted`); gt-corr always uses oracle masks. `sift` configures the
+    SIFT baseline (`--set sift.mode=paper` for the authors' variant)."""
 
     method: str = "oryon"
     prior: str = "predicted"
@@ -37,6 +40,7 @@ class EvalConfig:
     limit: int | None = None
     workers: int = 2
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
+    sift: SiftConfig = field(default_factory=SiftConfig)
 
     def validate(self) -> "EvalConfig":
         for name, value, allowed in (("method", self.method, METHODS), ("prior", self.prior, PRIORS),
@@ -52,15 +56,22 @@ class EvalConfig:
         self.pipeline.model = self.model
         self.pipeline.registration.solver = self.solver
         self.pipeline.registration.__post_init__()
+        if self.solver == "pointdsc":  # load (and check) the weights now, not in every worker
+            from oryon.registration.pointdsc import get_pointdsc
+
+            reg = self.pipeline.registration
+            get_pointdsc(reg.pointdsc_weights, reg.pointdsc_random_weights, reg.seed)
         return self
 
     def table_row(self) -> dict:
         """This experiment's labels for `results_table` (method, mask prior, solver)."""
         method = {"oryon": "Oryon", "sift": "SIFT", "xfeat": "XFeat+LighterGlue", "gt-corr": "GT corr."}[self.method]
+        if self.method == "sift" and self.sift.mode == "paper":
+            method += " (paper)"
         if self.prompt != "full":
             method += f" (prompt: {self.prompt})"
         mask = "Oracle" if self.method == "gt-corr" or self.prior == "oracle" else "Predicted"
-        return {"method": method, "mask": mask, "solver": {"spectral": "Spectral", "ransac": "RANSAC"}[self.solver]}
+        return {"method": method, "mask": mask, "solver": SOLVER_LABELS[self.solver]}
 
 
 class _Worker:
@@ -83,7 +94,8 @@ class _Worker:
         if cfg.method != "oryon":
             from oryon.baselines import make_matcher
 
-            self.matcher = make_matcher("gt" if cfg.method == "gt-corr" else cfg.method)
+            self.matcher = make_matcher("gt" if cfg.method == "gt-corr" else cfg.method,
+                                        cfg.sift if cfg.method == "sift" else None)
 
     def eval_object(self, obj_id: int):
         from oryon.metrics import EvalObject
