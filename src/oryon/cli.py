@@ -98,6 +98,20 @@ def cmd_table(a) -> int:
     return 0
 
 
+def cmd_convert_real275(a) -> int:
+    from oryon.data.real275 import convert_real275
+
+    print(json.dumps(convert_real275(a.nocs, a.out, symmetry_axis=a.symmetry_axis)))
+    return 0
+
+
+def cmd_import_pairs(a) -> int:
+    from oryon.data.paper_pairs import import_pairs
+
+    print(json.dumps(import_pairs(a.oryon_data, a.dataset, a.root, split=a.split, out=a.out)))
+    return 0
+
+
 def _model_for_picture(mesh_path, pose_path):
     """Surface points (N, 3) of an optional object mesh (mm) and its (4, 4) pose in the anchor."""
     if mesh_path is None and pose_path is None:
@@ -216,6 +230,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("runs", nargs="+", help="output folders of `oryon evaluate`")
     p.add_argument("--out", default=None, help="also write the markdown table here")
     p.set_defaults(func=cmd_table)
+
+    p = sub.add_parser("convert-real275", help="REAL275 (NOCS real_test, obj_models, gts) -> BOP, as the Oryon authors prepare it")
+    p.add_argument("nocs", help="folder with real_test/, obj_models/real_test/ and gts/real_test/")
+    p.add_argument("--out", required=True)
+    p.add_argument("--symmetry-axis", default="z", choices=["x", "y", "z"],
+                   help="axis of the continuous symmetry of bottles, bowls, cans (the authors use z)")
+    p.set_defaults(func=cmd_convert_real275)
+
+    p = sub.add_parser("import-pairs", help="the Oryon authors' test pairs and prompts (oryon_data.zip) -> a pair list")
+    p.add_argument("oryon_data", help="oryon_data.zip or its unzipped folder")
+    p.add_argument("--dataset", required=True, choices=["real275", "tyol"])
+    p.add_argument("--root", required=True, help="the BOP dataset (REAL275 after convert-real275, Toyota-Light as is)")
+    p.add_argument("--split", default=None, help="their split name (default: the only one in the zip)")
+    p.add_argument("--out", default=None, help="pair list to write (default ROOT/pairs/test.json)")
+    p.set_defaults(func=cmd_import_pairs)
 
     p = sub.add_parser("estimate", help="estimate an object's relative pose between your two RGB-D views")
     for side in ("anchor", "query"):
