@@ -1,4 +1,5 @@
-"""`oryon` command line: synth, preview, stats, train, evaluate, estimate, demo.
+"""`oryon` command line: synth, preview, stats, train, evaluate, paper-table, convert-real275, import-pairs,
+estimate, demo.
 
 Every sub-command turns bad input into one line on stderr and exit code 2; Ctrl-C exits with 130
 (long jobs resume where they stopped when run again).
@@ -95,6 +96,15 @@ def cmd_table(a) -> int:
     if a.out:
         Path(a.out).write_text(text)
     print(text, end="")
+    return 0
+
+
+def cmd_paper_table(a) -> int:
+    from oryon.evaluation.paper_table import paper_table, paper_table_config
+
+    datasets = {k: v for k, v in (("real275", a.real275), ("tyol", a.tyol)) if v}
+    cfg = paper_table_config(a.model, pipeline_overrides(a.overrides), a.limit, a.workers)
+    print(paper_table(datasets, a.out, cfg, runs_dir=a.runs), end="")
     return 0
 
 
@@ -230,6 +240,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("runs", nargs="+", help="output folders of `oryon evaluate`")
     p.add_argument("--out", default=None, help="also write the markdown table here")
     p.set_defaults(func=cmd_table)
+
+    p = sub.add_parser("paper-table", help="the paper's Tables 1-2 (REAL275, Toyota-Light) with its numbers beside ours")
+    p.add_argument("--real275", default=None, help="REAL275 as BOP (oryon convert-real275) with the authors' pairs")
+    p.add_argument("--tyol", default=None, help="Toyota-Light (BOP) with the authors' pairs (oryon import-pairs)")
+    p.add_argument("--out", required=True, help="markdown file to write")
+    p.add_argument("--runs", default=None, help="folder for the evaluation runs (default: OUT's name + '-runs')")
+    p.add_argument("--model", default="paper", help="preset or checkpoint (the paper's model: paper)")
+    p.add_argument("--limit", type=int, default=None, help="first N pairs of each dataset only")
+    p.add_argument("--workers", type=int, default=2)
+    _add_overrides(p)
+    p.set_defaults(func=cmd_paper_table)
 
     p = sub.add_parser("convert-real275", help="REAL275 (NOCS real_test, obj_models, gts) -> BOP, as the Oryon authors prepare it")
     p.add_argument("nocs", help="folder with real_test/, obj_models/real_test/ and gts/real_test/")
