@@ -69,7 +69,10 @@ def cmd_train(a) -> int:
 
     cfg = apply_overrides(TrainConfig(preset=a.preset, epochs=a.epochs), a.overrides)
     ckpt = train(a.data, a.out, cfg, split=a.split)
-    print(f"wrote {ckpt}")
+    from oryon.training.distributed import global_rank
+
+    if global_rank() == 0:  # DDP: the other ranks write nothing
+        print(f"wrote {ckpt}")
     return 0
 
 

@@ -3,7 +3,9 @@
 Resumable: Lightning's ``OUT/last.ckpt`` (written every 50 steps and when training ends) is picked up
 when the same command runs again. The result
 is ``OUT/oryon-<preset>.safetensors`` (trainable weights + model config) and ``OUT/train_log.json``.
-Multi-GPU works through Lightning's DDP with no code change (``--set devices=4``).
+Multi-GPU: Lightning's DDP (``--set devices=4``, or one process per GPU under torchrun / SLURM with
+``--set strategy=ddp``); feature preparation, logging, checkpoints and the export run on rank zero only
+(`oryon.training.distributed`).
 """
 from __future__ import annotations
 
@@ -35,6 +37,7 @@ class TrainConfig:
     precision: str = "32-true"
     accelerator: str = "auto"
     devices: str = "auto"
+    strategy: str = "auto"
     num_workers: int = 0
     cache_dir: str | None = None
     clip_weights: str | None = None
@@ -53,6 +56,7 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
     from oryon.model import create_model
     from oryon.training.cache import FeatureCache
     from oryon.training.data import PairFeatureDataset, prepare
+    from oryon.training.distributed import rank_zero_first
     from oryon.training.module import OryonLitModule
 
     cfg = cfg or TrainConfig()
@@ -73,7 +77,9 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
     cache = FeatureCache(cfg.cache_dir or out / "cache", model.cfg.encoder,
                          weights=f"{cfg.preset} {weights} {Path(data_root).resolve()} {split}")
     t0 = time.perf_counter()
-    records = prepare(ds, pairs, cache, model, model.cfg.output_size, progress=progress)
+    records = rank_zero_first(
+        lambda is_zero: prepare(ds, pairs, cache, model, model.cfg.output_size, progress=progress and is_zero),
+        cache.root, json.dumps([cache.fingerprint, [p.pair_id for p in pairs]], sort_keys=True))
     t_prepare = time.perf_counter() - t0
     if not records:
         raise OryonInputError("no training pair has GT matches")
@@ -97,7 +103,7 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
     lit = OryonLitModule(model, cfg.loss, cfg.optim)
     trainer = L.Trainer(
         default_root_dir=out, max_epochs=cfg.epochs, precision=cfg.precision, accelerator=cfg.accelerator,
-        devices=cfg.devices, logger=L.pytorch.loggers.CSVLogger(out, name="logs"), log_every_n_steps=5,
+        devices=cfg.devices, strategy=cfg.strategy, logger=L.pytorch.loggers.CSVLogger(out, name="logs"), log_every_n_steps=5,
         callbacks=[ModelCheckpoint(dirpath=out, save_last=True, save_top_k=0, every_n_train_steps=50), epoch_seed],
         enable_progress_bar=progress, enable_model_summary=False,
     )
@@ -112,6 +118,8 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
     trainer.save_checkpoint(resume)  # a rerun of a finished job resumes at its end instead of retraining
     t_fit = time.perf_counter() - t0
     ckpt = out / f"oryon-{cfg.preset}.safetensors"
+    if not trainer.is_global_zero:  # DDP: rank zero writes the model and the log
+        return ckpt
     lit.export(ckpt)
     steps = trainer.global_step
     log = {
@@ -119,7 +127,7 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
         "prepare_seconds": t_prepare, "fit_seconds_this_run": t_fit, "epochs": trainer.current_epoch,
         "steps": steps, "samples_per_second": (steps - epoch_seed.start_step) * cfg.batch_size / max(t_fit, 1e-9),
         "final_metrics": {k: float(v) for k, v in trainer.callback_metrics.items()},
-        "trainable_parameters": model.num_trainable_parameters(),
+        "trainable_parameters": model.num_trainable_parameters(), "world_size": trainer.world_size,
     }
     write_json_atomic(out / "train_log.json", log)
     print(json.dumps({k: log[k] for k in ("pairs", "epochs", "steps", "prepare_seconds", "fit_seconds_this_run",
