@@ -37,9 +37,9 @@ def rotation(axis, angle) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * Kx + (1 - np.cos(angle)) * Kx @ Kx
 
 
-def texture(seed: int) -> np.ndarray:
+def texture(seed: int, h: int = H, w: int = W) -> np.ndarray:
     rng = np.random.default_rng(seed)
-    img = cv2.GaussianBlur(rng.random((H, W, 3)).astype(np.float32), (0, 0), 3)
+    img = cv2.GaussianBlur(rng.random((h, w, 3)).astype(np.float32), (0, 0), 3)
     return ((img - img.min()) / np.ptp(img) * 255).astype(np.uint8)
 
 
@@ -50,17 +50,17 @@ def box_obj_text(size) -> str:
     return "# box\n" + "\n".join(lines) + "\n"
 
 
-def _scene_views(poses_mm: list[np.ndarray], meshes_mm: list, K: np.ndarray, seed: int):
+def _scene_views(poses_mm: list[np.ndarray], meshes_mm: list, K: np.ndarray, seed: int, h: int = H, w: int = W):
     """(rgb, depth mm float, per-object visible masks) of objects at poses over a table at 900 mm."""
-    depths = [render_depth(m, T, K, W, H) for m, T in zip(meshes_mm, poses_mm)]
-    table = np.full((H, W), 900.0, np.float32)
+    depths = [render_depth(m, T, K, w, h) for m, T in zip(meshes_mm, poses_mm)]
+    table = np.full((h, w), 900.0, np.float32)
     stack = np.stack([np.where(d > 0, d, np.inf) for d in depths] + [table])
     depth = stack.min(0)
     owner = stack.argmin(0)
-    rgb = texture(seed)
+    rgb = texture(seed, h, w)
     masks = [(owner == i) & (depths[i] > 0) for i in range(len(depths))]
     for i, m in enumerate(masks):  # objects get their own texture, so matching has something to find
-        rgb[m] = texture(100 + i)[m]
+        rgb[m] = texture(100 + i, h, w)[m]
     return rgb, depth, masks
 
 
@@ -127,9 +127,13 @@ def tyol_poses(scene: int, im: int) -> dict[int, np.ndarray]:
             for k, obj in enumerate(TYOL_OBJECTS)}
 
 
-def write_tyol(root: Path, images: dict[int, list[int]] = None) -> Path:
-    """Toyota-Light in BOP format: models/, test/<scene>/ with rgb, depth (x0.1 mm), mask_visib, JSONs."""
+def write_tyol(root: Path, images: dict[int, list[int]] = None, shrink: int = 1) -> Path:
+    """Toyota-Light in BOP format: models/, test/<scene>/ with rgb, depth (x0.1 mm), mask_visib, JSONs.
+    `shrink` divides the image size (and the focal length / principal point) for faster tests."""
     images = images or {1: [0, 1], 2: [0, 1]}
+    h, w = H // shrink, W // shrink
+    K = TYOL_K.copy()
+    K[:2] /= shrink
     (root / "models").mkdir(parents=True)
     meshes, info = {}, {}
     for obj, size in TYOL_OBJECTS.items():
@@ -147,15 +151,15 @@ def write_tyol(root: Path, images: dict[int, list[int]] = None) -> Path:
         for im in ims:
             poses = tyol_poses(scene, im)
             objs = list(TYOL_OBJECTS)
-            rgb, depth, masks = _scene_views([poses[o] for o in objs], [meshes[o] for o in objs], TYOL_K, 50 + scene + im)
+            rgb, depth, masks = _scene_views([poses[o] for o in objs], [meshes[o] for o in objs], K, 50 + scene + im, h, w)
             cv2.imwrite(str(sdir / "rgb" / f"{im:06d}.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
             cv2.imwrite(str(sdir / "depth" / f"{im:06d}.png"), np.round(depth / 0.1).astype(np.uint16))
-            combined = np.full((H, W), 255, np.uint8)
+            combined = np.full((h, w), 255, np.uint8)
             for gt_idx, m in enumerate(masks):
                 cv2.imwrite(str(sdir / "mask_visib" / f"{im:06d}_{gt_idx:06d}.png"), m.astype(np.uint8) * 255)
                 combined[m] = gt_idx + 1
             cv2.imwrite(str(sdir / "mask_visib" / f"{im:06d}.png"), combined)   # the authors' fix_bop_masks.py
-            cams[str(im)] = {"cam_K": TYOL_K.reshape(-1).tolist(), "depth_scale": 0.1}
+            cams[str(im)] = {"cam_K": K.reshape(-1).tolist(), "depth_scale": 0.1}
             gts[str(im)] = [{"cam_R_m2c": poses[o][:3, :3].reshape(-1).tolist(),
                              "cam_t_m2c": poses[o][:3, 3].tolist(), "obj_id": o} for o in objs]
             infos[str(im)] = [{"bbox_visib": [0, 0, 1, 1], "px_count_visib": int(m.sum()), "visib_fract": 1.0}

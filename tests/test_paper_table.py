@@ -17,7 +17,7 @@ def paper_data(tmp_path_factory):
     real275 = tmp / "real275"
     convert_real275(write_nocs(tmp / "nocs"), real275, progress=False)
     import_pairs(zip_path, "real275", real275)
-    tyol = write_tyol(tmp / "tyol")
+    tyol = write_tyol(tmp / "tyol", shrink=2)
     import_pairs(zip_path, "tyol", tyol)
     return real275, tyol
 

@@ -20,7 +20,7 @@ def _free_port() -> int:
 
 
 def test_two_process_training_writes_once(tmp_path):
-    data = write_tyol(tmp_path / "tyol")
+    data = write_tyol(tmp_path / "tyol", shrink=4)
     import_pairs(write_oryon_data(tmp_path / "oryon_data.zip"), "tyol", data)
     out = tmp_path / "run"
     port = _free_port()
