@@ -116,3 +116,5 @@ def test_random_weights_only_when_allowed():
                       RegistrationConfig(solver="pointdsc", pointdsc_random_weights=True))
     assert result.success  # spatial consistency alone finds a pure translation, even with random weights
     np.testing.assert_allclose(result.T[:3, 3], [5.0, -3.0, 20.0], atol=0.5)
+    few = register(P_a[:9], P_a[:9], RegistrationConfig(solver="pointdsc", pointdsc_random_weights=True))
+    assert not few.success and "too few correspondences for PointDSC (9 < 10)" in few.reason

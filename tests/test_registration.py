@@ -97,7 +97,7 @@ def test_bad_inputs_raise():
     with pytest.raises(OryonInputError):
         register(np.full((5, 3), np.nan), np.zeros((5, 3)))
     with pytest.raises(OryonInputError):
-        RegistrationConfig(solver="pointdsc")
+        RegistrationConfig(solver="magsac")
     with pytest.raises(OryonInputError):
         register(np.zeros((5, 3)), np.zeros((5, 3)), RegistrationConfig(icp=True))
 

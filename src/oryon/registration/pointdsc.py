@@ -335,6 +335,9 @@ def pointdsc_registration(P_a: np.ndarray, P_q: np.ndarray, net: PointDSC, thres
     P_a, P_q = check_correspondences(P_a, P_q)
     if (fail := too_few(P_a)) is not None:
         return fail
+    if int(len(P_a) * net.cfg.ratio) < 1:  # PointDSC seeds ratio x N correspondences: none below 1 / ratio
+        return RegistrationResult.failure(
+            f"too few correspondences for PointDSC ({len(P_a)} < {int(np.ceil(1 / net.cfg.ratio))})", len(P_a))
     src = torch.from_numpy(P_a / MM_PER_M).float()
     tgt = torch.from_numpy(P_q / MM_PER_M).float()
     corr = torch.cat([src, tgt], dim=-1)
