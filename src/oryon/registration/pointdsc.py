@@ -38,7 +38,6 @@ from oryon.registration.result import (
 )
 
 MM_PER_M = 1000.0
-RELEASE_SUBDIR = Path("snapshot/PointDSC_3DMatch_release")
 
 
 @dataclass
@@ -255,16 +254,19 @@ class PointDSC(nn.Module):
 
 
 def _release_files(path: Path) -> tuple[Path, Path]:
-    """(weights, config.json) from the weights file itself (config.json beside it or one folder up), the
-    release folder, or the unzipped `pretrained_models[/pointdsc]` folder of the Oryon authors."""
+    """(weights, config.json) from the weights file itself (config.json beside it or one folder up) or a
+    folder holding the release (`snapshot/PointDSC_3DMatch_release/`) anywhere below, such as the
+    unzipped `pretrained_models.zip` of the Oryon authors."""
     if path.is_file():
         for config in (path.parent / "config.json", path.parent.parent / "config.json"):
             if config.is_file():
                 return path, config
         raise OryonInputError(f"no config.json beside the PointDSC weights {path} (or one folder up)")
-    for base in (path, path / RELEASE_SUBDIR, path / "pointdsc" / RELEASE_SUBDIR):
-        if (base / "config.json").is_file() and (base / "models" / "model_best.pkl").is_file():
-            return base / "models" / "model_best.pkl", base / "config.json"
+    if path.is_dir():  # the release folder anywhere below (3DMatch first: the one the authors use)
+        releases = [c.parent for c in sorted(path.rglob("config.json")) if (c.parent / "models" / "model_best.pkl").is_file()]
+        releases.sort(key=lambda r: "3DMatch" not in r.name)
+        if releases:
+            return releases[0] / "models" / "model_best.pkl", releases[0] / "config.json"
     raise OryonInputError(f"no PointDSC release (config.json + models/model_best.pkl) found under {path}")
 
 
