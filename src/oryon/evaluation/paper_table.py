@@ -8,8 +8,8 @@ The OVSeg and ObjectMatch rows of the paper are not reproduced (neither method i
 """
 from __future__ import annotations
 
+import copy
 import time
-from dataclasses import replace
 from pathlib import Path
 
 from oryon.config import apply_overrides
@@ -35,8 +35,10 @@ _LABELS = {"sift": "SIFT", "oryon": "Oryon", "oracle": "Oracle", "predicted": "O
 
 def experiment_config(base: EvalConfig, method: str, prior: str) -> EvalConfig:
     """The paper's setting of one row: PointDSC, the authors' SIFT, full prompts."""
-    cfg = replace(base, method=method, prior=prior, solver="pointdsc", prompt="full")
-    cfg.sift = replace(base.sift, mode="paper")
+    cfg = copy.deepcopy(base)
+    cfg.method, cfg.prior, cfg.prompt = method, prior, "full"
+    cfg.pipeline.registration.solver = "pointdsc"
+    cfg.sift.mode = "paper"
     return cfg
 
 
@@ -71,7 +73,7 @@ def paper_table(datasets: dict[str, str | Path], out: str | Path, base: EvalConf
     runs_dir = Path(runs_dir) if runs_dir else out.with_name(out.stem + "-runs")
     pairs_files = pairs_files or {}
     sections = ["# Oryon: the paper's pose tables, reproduced\n",
-                f"Model `{base.model}`, solver PointDSC, SIFT as the authors ran it (`sift.mode=paper`). "
+                f"Model `{base.pipeline.model}`, solver PointDSC, SIFT as the authors ran it (`sift.mode=paper`). "
                 "\"Ours\" = Oryon's predicted masks. Recalls in %; \"(paper)\" rows are the published numbers.\n"]
     if base.pipeline.registration.pointdsc_random_weights and not base.pipeline.registration.pointdsc_weights:
         sections.append("**PointDSC ran with random weights: these numbers mean nothing.**\n")
@@ -94,4 +96,6 @@ def paper_table(datasets: dict[str, str | Path], out: str | Path, base: EvalConf
 
 def paper_table_config(model: str, overrides: list[str], limit: int | None, workers: int) -> EvalConfig:
     """The base evaluation config of `oryon paper-table` from its command-line options."""
-    return apply_overrides(EvalConfig(model=model, solver="pointdsc", limit=limit, workers=workers), overrides)
+    cfg = EvalConfig(limit=limit, workers=workers)
+    cfg.pipeline.model, cfg.pipeline.registration.solver = model, "pointdsc"
+    return apply_overrides(cfg, overrides)
