@@ -45,6 +45,7 @@ def test_paper_table_runs_end_to_end(paper_data, tmp_path, capsys):
     assert summary["solver"] == "PointDSC" and summary["method"] == "SIFT (paper)" and summary["mIoU"] == 100.0
     config = json.loads((runs / "tyol" / "oryon-predicted" / "config.json").read_text())["config"]
     assert config["pipeline"]["registration"]["solver"] == "pointdsc" and config["sift"]["mode"] == "paper"
+    assert not config["pipeline"]["registration"]["verify"] and config["pipeline"]["matching"]["descriptor"] == "visual"
 
 
 def test_paper_table_needs_pointdsc_weights(paper_data, tmp_path, capsys):

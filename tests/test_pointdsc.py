@@ -81,7 +81,7 @@ def test_loads_release_layout_and_registers(tmp_path, seeded_net):
     ref = np.load(REFERENCE)
     P_a = ref["n250_src"].astype(np.float64) * 1000
     P_q = ref["n250_tgt"].astype(np.float64) * 1000
-    cfg = RegistrationConfig(solver="pointdsc",
+    cfg = RegistrationConfig(solver="pointdsc", verify=False, icp=False,
                              pointdsc_weights=str(tmp_path / "pointdsc/snapshot/PointDSC_3DMatch_release/models/model_best.pkl"))
     result = register(P_a, P_q, cfg)
     T_ref = ref["n250_final_trans"].astype(np.float64)
@@ -113,8 +113,8 @@ def test_random_weights_only_when_allowed():
     rng = np.random.default_rng(0)
     P_a = rng.uniform(-80, 80, (60, 3)) + [0, 0, 700]
     result = register(P_a, P_a + [5.0, -3.0, 20.0],
-                      RegistrationConfig(solver="pointdsc", pointdsc_random_weights=True))
+                      RegistrationConfig(solver="pointdsc", pointdsc_random_weights=True, verify=False, icp=False))
     assert result.success  # spatial consistency alone finds a pure translation, even with random weights
     np.testing.assert_allclose(result.T[:3, 3], [5.0, -3.0, 20.0], atol=0.5)
-    few = register(P_a[:9], P_a[:9], RegistrationConfig(solver="pointdsc", pointdsc_random_weights=True))
+    few = register(P_a[:9], P_a[:9], RegistrationConfig(solver="pointdsc", pointdsc_random_weights=True, verify=False, icp=False))
     assert not few.success and "too few correspondences for PointDSC (9 < 10)" in few.reason

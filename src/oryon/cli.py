@@ -1,5 +1,5 @@
-"""`oryon` command line: synth, preview, stats, train, evaluate, paper-table, convert-real275, import-pairs,
-estimate, demo.
+"""`oryon` command line: synth, preview, stats, train, evaluate, table, report, paper-table, convert-real275,
+import-pairs, estimate, demo, app.
 
 Every sub-command turns bad input into one line on stderr and exit code 2; Ctrl-C exits with 130
 (long jobs resume where they stopped when run again).
@@ -82,7 +82,9 @@ def cmd_evaluate(a) -> int:
     from oryon.config import apply_overrides
 
     cfg = EvalConfig(method=a.method, prior=a.prior, prompt=a.prompt, limit=a.limit, workers=a.workers)
-    cfg.pipeline.model, cfg.pipeline.registration.solver = a.model, a.solver
+    cfg.pipeline.model = a.model
+    if a.solver is not None:
+        cfg.pipeline.registration.solver = a.solver
     cfg = apply_overrides(cfg, pipeline_overrides(a.overrides))
     summary = evaluate(a.data, a.out, cfg, split=a.split)
     print((Path(a.out) / "table.md").read_text())
@@ -173,6 +175,24 @@ def cmd_demo(a) -> int:
     return run_demo(a.out, model=a.model, overrides=a.overrides)
 
 
+def cmd_report(a) -> int:
+    from oryon.evaluation.report import write_report
+
+    path = write_report(a.runs, a.out, thumbnails=not a.no_thumbnails)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_app(a) -> int:
+    from oryon.app.server import serve
+
+    try:
+        serve(a.host, a.port, preload=a.model)
+    except KeyboardInterrupt:  # Ctrl-C is how the app is stopped: not an interruption to resume
+        print("oryon app: stopped")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from oryon.evaluation.runner import METHODS, PRIORS, PROMPTS
     from oryon.registration import SOLVERS
@@ -236,8 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", default="oryon", choices=METHODS,
                    help="fpfh: the training-free 3D baseline (FPFH + RANSAC + ICP on the masked clouds)")
     p.add_argument("--prior", default="predicted", choices=PRIORS)
-    p.add_argument("--solver", default="spectral", choices=SOLVERS,
-                   help="pointdsc needs --set registration.pointdsc_weights=PATH")
+    p.add_argument("--solver", default=None, choices=SOLVERS,
+                   help="default: registration.solver's (ransac); pointdsc needs --set registration.pointdsc_weights=PATH")
     p.add_argument("--prompt", default="full", choices=PROMPTS, help="prompt variant (the paper's prompt ablation)")
     p.add_argument("--model", default="lite", help="preset name or checkpoint path")
     p.add_argument("--limit", type=int, default=None)
@@ -249,6 +269,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("runs", nargs="+", help="output folders of `oryon evaluate`")
     p.add_argument("--out", default=None, help="also write the markdown table here")
     p.set_defaults(func=cmd_table)
+
+    p = sub.add_parser("report", help="one self-contained HTML report of one or several evaluate runs")
+    p.add_argument("runs", nargs="+", help="output folders of `oryon evaluate` (same pairs: side by side)")
+    p.add_argument("--out", required=True, help="the .html file to write")
+    p.add_argument("--no-thumbnails", action="store_true", help="skip the pair thumbnails (no dataset needed)")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("paper-table", help="the paper's Tables 1-2 (REAL275, Toyota-Light) with its numbers beside ours")
     p.add_argument("--real275", default=None, help="REAL275 as BOP (oryon convert-real275) with the authors' pairs")
@@ -298,6 +324,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default="lite")
     _add_overrides(p)
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("app", help="the browser demo on http://HOST:PORT/ (opens on the bundled example pair)")
+    p.add_argument("--host", default="127.0.0.1", help="127.0.0.1 keeps it on this machine")
+    p.add_argument("--port", type=int, default=7860)
+    p.add_argument("--model", default="lite", help="model loaded at start (others load on first use)")
+    p.set_defaults(func=cmd_app)
     return ap
 
 

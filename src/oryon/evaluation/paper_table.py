@@ -34,10 +34,13 @@ _LABELS = {"sift": "SIFT", "oryon": "Oryon", "oracle": "Oracle", "predicted": "O
 
 
 def experiment_config(base: EvalConfig, method: str, prior: str) -> EvalConfig:
-    """The paper's setting of one row: PointDSC, the authors' SIFT, full prompts."""
+    """The paper's setting of one row: the network's (visual) matches, PointDSC alone (no depth
+    verification, no ICP), the authors' SIFT, full prompts."""
     cfg = copy.deepcopy(base)
     cfg.method, cfg.prior, cfg.prompt = method, prior, "full"
-    cfg.pipeline.registration.solver = "pointdsc"
+    cfg.pipeline.matching.descriptor = "visual"
+    reg = cfg.pipeline.registration
+    reg.solver, reg.verify, reg.icp = "pointdsc", False, False
     cfg.sift.mode = "paper"
     return cfg
 
@@ -73,7 +76,8 @@ def paper_table(datasets: dict[str, str | Path], out: str | Path, base: EvalConf
     runs_dir = Path(runs_dir) if runs_dir else out.with_name(out.stem + "-runs")
     pairs_files = pairs_files or {}
     sections = ["# Oryon: the paper's pose tables, reproduced\n",
-                f"Model `{base.pipeline.model}`, solver PointDSC, SIFT as the authors ran it (`sift.mode=paper`). "
+                f"Model `{base.pipeline.model}`, visual matches, solver PointDSC (no verification, no ICP), SIFT as the "
+                "authors ran it (`sift.mode=paper`). "
                 "\"Ours\" = Oryon's predicted masks. Recalls in %; \"(paper)\" rows are the published numbers.\n"]
     if base.pipeline.registration.pointdsc_random_weights and not base.pipeline.registration.pointdsc_weights:
         sections.append("**PointDSC ran with random weights: these numbers mean nothing.**\n")
