@@ -9,6 +9,7 @@ and the Python API::
 """
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,9 +19,11 @@ import numpy as np
 import torch
 
 from oryon.config import PipelineConfig, apply_overrides
+from oryon.data.images import resize_mask, write_mask
 from oryon.data.view import View
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject
+from oryon.io import write_json_atomic
 from oryon.matching import Matches, lift_matches, match_features, match_points
 from oryon.registration import DepthEvidence, RegistrationResult, for_spacing, register
 
@@ -72,12 +75,6 @@ class PoseResult:
                 f"{sum(self.timings.values()):.2f} s")
 
 
-def resize_mask(mask: np.ndarray, size_hw: tuple[int, int]) -> np.ndarray:
-    """Resize a bool mask to (h, w): a cell is on when at least half of it is covered."""
-    m = cv2.resize(mask.astype(np.float32), (size_hw[1], size_hw[0]), interpolation=cv2.INTER_AREA)
-    return m >= 0.5
-
-
 def _subsample(points: np.ndarray, count: int, seed: int) -> np.ndarray:
     if len(points) <= count:
         return points
@@ -116,9 +113,9 @@ def load_model(cfg: PipelineConfig):
     weights = EncoderWeights(clip=cfg.clip_weights, swin=cfg.swin_weights, catseg=cfg.catseg_weights)
     if cfg.model in list_presets():
         checkpoint = cfg.checkpoint or ("oryon-lite" if cfg.model == "lite" else None)
-        if checkpoint is None and cfg.catseg_weights is None:
+        if checkpoint is None:  # CAT-Seg weights only start training: they lack part of fusion and decoder
             raise OryonInputError(f"preset {cfg.model!r} has no trained fusion/decoder: --set checkpoint=FILE "
-                                  "(from `oryon train`) or --set catseg_weights=FILE")
+                                  "(from `oryon train`; catseg_weights alone leaves heads untrained)")
         return create_model(cfg.model, checkpoint, encoder_weights=weights)
     if not Path(cfg.model).is_file():
         raise OryonInputError(f"model {cfg.model!r} is neither a preset ({', '.join(list_presets())}) nor a file")
@@ -133,19 +130,28 @@ class OryonPipeline:
         cfg: pipeline settings (matching, registration, mask threshold).
     """
 
-    def __init__(self, model, cfg: PipelineConfig | None = None):
-        self.cfg = cfg or PipelineConfig()
+    def __init__(self, model, cfg: PipelineConfig | None = None, device: str | torch.device | None = None):
+        self.cfg = copy.deepcopy(cfg) if cfg is not None else PipelineConfig()
+        if device is not None:
+            self.cfg.device = str(device)
         self.device = torch.device(self.cfg.device)
         self.model = model.to(self.device).eval()
 
     @classmethod
     def from_pretrained(cls, name_or_path: str = "lite", cfg: PipelineConfig | None = None,
-                        overrides: list[str] | None = None) -> "OryonPipeline":
+                        overrides: list[str] | None = None,
+                        device: str | torch.device | None = None) -> "OryonPipeline":
         """Build from a preset ("lite": the shipped weights; "paper": CLIP + Swin, frozen weights from
-        cfg.clip_weights / swin_weights / catseg_weights) or an Oryon .safetensors checkpoint path."""
-        cfg = cfg or PipelineConfig()
+        cfg.clip_weights / swin_weights / catseg_weights) or an Oryon .safetensors checkpoint path.
+
+        cfg is copied, never changed; overrides ("section.key=value") and device ("cpu", "cuda:0")
+        apply to the copy.
+        """
+        cfg = copy.deepcopy(cfg) if cfg is not None else PipelineConfig()
         cfg.model = name_or_path
         cfg = apply_overrides(cfg, overrides or [])
+        if device is not None:
+            cfg.device = str(device)
         return cls(load_model(cfg), cfg)
 
     def _tensor(self, rgb: np.ndarray) -> torch.Tensor:
@@ -233,7 +239,6 @@ def write_outputs(out_dir: str | Path, anchor: View, query: View, prompt: str, r
         T_aq @ T_m2c_anchor (as in the paper's figures).
     """
     from oryon import visualization as viz
-    from oryon.data.bop import write_json_atomic, write_mask
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

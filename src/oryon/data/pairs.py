@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from oryon.data.bop import BopDataset, read_json, write_json_atomic
+from oryon.data.bop import BopDataset
 from oryon.errors import OryonInputError
+from oryon.io import read_json, write_json_atomic
 from oryon.geometry import backproject, backproject_pixels, project, relative_pose, transform_points
 
 
@@ -58,11 +59,6 @@ def object_prompt(dataset: BopDataset, obj_id: int, prompts: dict[int, str] | No
         return prompts[obj_id]
     meta = dataset.objects.get(obj_id, {})
     return meta.get("description") or meta.get("name") or f"object {obj_id}"
-
-
-def load_prompt_mapping(path: str | Path) -> dict[int, str]:
-    """JSON {obj_id: prompt} (as written by users for real datasets)."""
-    return {int(k): str(v) for k, v in read_json(path).items()}
 
 
 def visible_points(dataset: BopDataset, scene_id: int, im_id: int, gt_idx: int) -> tuple[np.ndarray, np.ndarray]:

@@ -18,10 +18,11 @@ import re
 import zipfile
 from pathlib import Path
 
-from oryon.data.bop import BopDataset, write_json_atomic
+from oryon.data.bop import BopDataset
 from oryon.data.pairs import Pair, save_pairs
 from oryon.errors import OryonInputError
 from oryon.geometry import relative_pose
+from oryon.io import write_json_atomic
 
 DATASETS = {"real275": ("nocs", "obj_names.json"), "tyol": ("toyl", "models_name.json")}
 

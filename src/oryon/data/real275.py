@@ -38,16 +38,15 @@ from oryon.data.bop import (
     compute_model_info,
     image_path,
     model_path,
-    read_json,
-    write_json_atomic,
-    write_mask,
     write_models_info,
     write_scene_camera,
     write_scene_gt,
     write_scene_gt_info,
 )
+from oryon.data.images import write_mask
 from oryon.data.safe_pickle import load_numpy_pickle
 from oryon.errors import OryonInputError
+from oryon.io import read_json, write_json_atomic
 
 REAL275_K = np.array([[591.0125, 0.0, 322.525], [0.0, 590.16775, 244.11084], [0.0, 0.0, 1.0]])
 SYMMETRIC_CATEGORIES = ("bottle", "bowl", "can")

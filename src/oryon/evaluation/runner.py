@@ -18,8 +18,9 @@ from tqdm import tqdm
 from oryon.baselines.fpfh import FpfhBaselineConfig
 from oryon.baselines.sift import SiftConfig
 from oryon.config import PipelineConfig
-from oryon.data.bop import BopDataset, read_json, write_json_atomic
+from oryon.data.bop import BopDataset
 from oryon.errors import OryonInputError
+from oryon.io import read_json, write_json_atomic
 
 METHODS = ("oryon", "sift", "xfeat", "fpfh", "gt-corr")
 PRIORS = ("predicted", "oracle")

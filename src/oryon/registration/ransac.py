@@ -22,8 +22,9 @@ _CHUNK = 2048
 
 
 def _samples(rng: np.random.Generator, n: int, count: int) -> np.ndarray:
-    """(count, 3) distinct indices per row."""
-    return np.argpartition(rng.random((count, n)), 2, axis=1)[:, :3]
+    """Up to (count, 3) indices, distinct per row (rows that repeat an index are dropped)."""
+    idx = rng.integers(0, n, (count, 3))
+    return idx[(idx[:, 0] != idx[:, 1]) & (idx[:, 1] != idx[:, 2]) & (idx[:, 0] != idx[:, 2])]
 
 
 def _non_degenerate(P: np.ndarray, idx: np.ndarray, min_area: float) -> np.ndarray:
