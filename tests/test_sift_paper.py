@@ -34,7 +34,7 @@ def test_paper_mode_follows_the_authors_recipe(pair):  # noqa: F811
 def test_mode_is_a_setting_of_the_evaluation():
     cfg = apply_overrides(EvalConfig(method="sift"), ["sift.mode=paper"])
     assert cfg.sift.mode == "paper" and cfg.table_row()["method"] == "SIFT (paper)"
-    with pytest.raises(OryonInputError, match="unknown sift mode"):
+    with pytest.raises(OryonInputError, match="sift.mode=.*choose one of ratio, paper"):
         apply_overrides(EvalConfig(method="sift"), ["sift.mode=lowe"])
 
 

@@ -1,5 +1,5 @@
 """`oryon` command line: synth, preview, stats, train, evaluate, table, report, paper-table, convert-real275,
-import-pairs, estimate, demo, app.
+import-pairs, estimate, import-weights, doctor, demo, app.
 
 Every sub-command turns bad input into one line on stderr and exit code 2; Ctrl-C exits with 130
 (long jobs resume where they stopped when run again).
@@ -16,9 +16,9 @@ from pathlib import Path
 from oryon.errors import OryonInputError
 
 
-def _add_overrides(p: argparse.ArgumentParser) -> None:
+def _add_overrides(p: argparse.ArgumentParser, example: str = "registration.solver=ransac") -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config field, e.g. --set registration.solver=ransac (repeatable)")
+                   help=f"override a config field, e.g. --set {example} (repeatable)")
 
 
 def pipeline_overrides(overrides: list[str]) -> list[str]:
@@ -34,7 +34,8 @@ def cmd_synth(a) -> int:
     from oryon.config import apply_overrides
 
     cfg = apply_overrides(SynthConfig(depth_noise=a.depth_noise), a.overrides)
-    summary = synthesize(a.out, a.split, a.pairs, a.seed, config=cfg, progress=True, models_from=a.models)
+    summary = synthesize(a.out, a.split, a.pairs, a.seed, config=cfg, progress=True, models_from=a.models,
+                         restart=a.restart)
     print(json.dumps(summary))
     return 0
 
@@ -84,13 +85,15 @@ def cmd_evaluate(a) -> int:
 
     from oryon.config import apply_overrides
 
+    from oryon.evaluation.tables import results_table
+
     cfg = EvalConfig(method=a.method, prior=a.prior, prompt=a.prompt, limit=a.limit, workers=a.workers)
     cfg.pipeline.model = a.model
     if a.solver is not None:
         cfg.pipeline.registration.solver = a.solver
     cfg = apply_overrides(cfg, pipeline_overrides(a.overrides))
     summary = evaluate(a.data, a.out, cfg, split=a.split)
-    print((Path(a.out) / "table.md").read_text())
+    print(results_table([summary]))
     print(json.dumps({k: summary[k] for k in ("n_pairs", "n_failed", "seconds_per_pair")}))
     return 0
 
@@ -157,13 +160,15 @@ def _model_for_picture(mesh_path, pose_path):
 
 
 def cmd_estimate(a) -> int:
+    from oryon.data.prompts import check_prompt
     from oryon.data.view import load_view
+    from oryon.io import check_output_dir
     from oryon.pipeline import OryonPipeline, write_outputs
 
+    check_output_dir(a.out)
     anchor = load_view(a.anchor_rgb, a.anchor_depth, a.anchor_intrinsics, a.anchor_depth_scale, name="anchor")
     query = load_view(a.query_rgb, a.query_depth, a.query_intrinsics, a.query_depth_scale, name="query")
-    if not a.prompt or not a.prompt.strip():
-        raise OryonInputError("the prompt is empty: name the object, e.g. --prompt 'red and white mug'")
+    check_prompt(a.prompt)
     model_points, T_m2c_anchor = _model_for_picture(a.model_mesh, a.model_pose_anchor)
     pipe = OryonPipeline.from_pretrained(a.model, overrides=a.overrides)
     result = pipe(anchor, query, a.prompt)
@@ -172,9 +177,25 @@ def cmd_estimate(a) -> int:
     return 0 if result.ok else 3
 
 
+def cmd_import_weights(a) -> int:
+    from oryon.model.official import import_official_checkpoint
+
+    out, w = import_official_checkpoint(a.checkpoint, a.out)
+    parts = [f"{len(w.heads)} fusion + decoder tensors"]
+    parts.append(f"{len(w.clip)} CLIP tensors (CAT-Seg's fine-tuned CLIP)" if w.clip else
+                 "no CLIP (give one with --set clip_weights=...)")
+    parts.append(f"{len(w.swin)} Swin-B guidance tensors" if w.swin else "no Swin (give one with --set swin_weights=...)")
+    ignored = f"; ignored {', '.join(f'{k} ({n})' for k, n in sorted(w.ignored.items()))}" if w.ignored else ""
+    print(f"wrote {out}: {', '.join(parts)}{ignored}")
+    print(f"run it with: oryon estimate ... --model paper --set checkpoint={out}")
+    return 0
+
+
 def cmd_demo(a) -> int:
     from oryon.demo import run_demo
+    from oryon.io import check_output_dir
 
+    check_output_dir(a.out)
     return run_demo(a.out, model=a.model, overrides=a.overrides)
 
 
@@ -196,11 +217,28 @@ def cmd_app(a) -> int:
     return 0
 
 
+def cmd_doctor(a) -> int:
+    from oryon.doctor import doctor
+
+    problems = doctor(a.path)
+    for line in problems:
+        print(f"- {line}")
+    print(f"{len(problems)} problem(s) found in {a.path}" if problems else f"no problem found in {a.path}")
+    return 1 if problems else 0
+
+
+class _Parser(argparse.ArgumentParser):
+    """Usage errors in one line too (argparse prints the whole usage first)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from oryon.evaluation.runner import METHODS, PRIORS, PROMPTS
     from oryon.registration import SOLVERS
 
-    ap = argparse.ArgumentParser(prog="oryon", description="Open-vocabulary object 6D pose estimation")
+    ap = _Parser(prog="oryon", description="Open-vocabulary object 6D pose estimation")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("synth", help="render a two-scene RGB-D benchmark in BOP format")
@@ -213,7 +251,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--models", default=None,
                    help="a models folder to render (e.g. made with `oryon add-object`) instead of the catalogs")
-    _add_overrides(p)
+    p.add_argument("--restart", action="store_true",
+                   help="OUT's split was made with other arguments: delete its scenes and render again")
+    _add_overrides(p, "views_per_scene=4")
     p.set_defaults(func=cmd_synth)
 
     p = sub.add_parser("add-object", help="add your own mesh (OBJ / PLY / GLB) to a BOP models folder")
@@ -251,7 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", default="lite", choices=["lite", "paper"])
     p.add_argument("--split", default="train")
     p.add_argument("--epochs", type=int, default=20)
-    _add_overrides(p)
+    _add_overrides(p, "optim.lr=5e-5")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("evaluate", help="evaluate a method on a split's pair list (BOP metrics)")
@@ -267,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default="lite", help="preset name or checkpoint path")
     p.add_argument("--limit", type=int, default=None)
     p.add_argument("--workers", type=int, default=2)
-    _add_overrides(p)
+    _add_overrides(p, "pipeline.matching.max_matches=300")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("table", help="one results table (like the paper's Table 1) from several evaluate runs")
@@ -324,6 +364,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_overrides(p)
     p.set_defaults(func=cmd_estimate)
 
+    p = sub.add_parser("import-weights", help="convert the authors' released checkpoint (oryon_best.zip) "
+                                             "into a paper-preset checkpoint")
+    p.add_argument("checkpoint", help="oryon_best.zip or the epoch=0019.ckpt inside it")
+    p.add_argument("--out", required=True, help="the .safetensors file to write")
+    p.set_defaults(func=cmd_import_weights)
+
+    p = sub.add_parser("doctor", help="check a dataset or an input set (anchor_*/query_* files): every problem, with its fix")
+    p.add_argument("path")
+    p.set_defaults(func=cmd_doctor)
+
     p = sub.add_parser("demo", help="run the full pipeline on the bundled example pair")
     p.add_argument("--out", default="oryon-demo")
     p.add_argument("--model", default="lite")
@@ -355,11 +405,34 @@ def _process_environment() -> None:
         logging.getLogger("oryon").setLevel(logging.INFO)
 
 
+def _one_line_warnings(command: str):
+    """Show Oryon's input warnings as one line each, like errors (other warnings keep Python's format)."""
+    import warnings
+
+    from oryon.errors import OryonWarning
+
+    default = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, OryonWarning):
+            print(f"oryon {command}: warning: {message}", file=sys.stderr)
+        else:
+            default(message, category, filename, lineno, file, line)
+    return show
+
+
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
     _process_environment()
-    args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:  # usage error (already printed in one line) or --help
+        return e.code if isinstance(e.code, int) else 2
+    try:
+        with warnings.catch_warnings():
+            warnings.showwarning = _one_line_warnings(args.command)
+            return args.func(args)
     except OryonInputError as e:
         print(f"oryon {args.command}: error: {e}", file=sys.stderr)
         return 2

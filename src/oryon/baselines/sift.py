@@ -15,25 +15,24 @@ import cv2
 import numpy as np
 
 from oryon.baselines import Matcher, dilate_mask
-from oryon.errors import OryonInputError
 from oryon.matching import Matches
+from oryon.settings import setting, validate_settings
 
 SIFT_MODES = ("ratio", "paper")
 
 
 @dataclass
 class SiftConfig:
-    mode: str = "ratio"          # "ratio" (ours) or "paper" (the authors' baseline)
-    ratio: float = 0.8           # Lowe's ratio test (ratio mode)
-    max_matches: int = 500       # as Oryon's C
-    mask_dilation: int = 5       # px the prior is grown by, so keypoints on the object border survive (ratio mode)
-    max_keypoints: int = 0       # 0 = all
-    cosine_threshold: float = 0.25  # paper mode: keep matches with 0.5 (1 - cos) below this
-    seed: int = 0                # paper mode: the draw of max_matches matches
+    mode: str = setting("ratio", choices=SIFT_MODES)  # "ratio" (ours) or "paper" (the authors' baseline)
+    ratio: float = setting(0.8, gt=0.0, le=1.0)       # Lowe's ratio test (ratio mode)
+    max_matches: int = setting(500, ge=1)             # as Oryon's C
+    mask_dilation: int = setting(5, ge=0)             # px the prior is grown by, so keypoints on the object border survive (ratio mode)
+    max_keypoints: int = setting(0, ge=0)             # 0 = all
+    cosine_threshold: float = setting(0.25, gt=0.0, le=1.0)  # paper mode: keep matches with 0.5 (1 - cos) below this
+    seed: int = setting(0, ge=0)                      # paper mode: the draw of max_matches matches
 
     def __post_init__(self) -> None:
-        if self.mode not in SIFT_MODES:
-            raise OryonInputError(f"unknown sift mode {self.mode!r}, choose one of {SIFT_MODES}")
+        validate_settings(self)
 
 
 class SiftMatcher(Matcher):

@@ -43,7 +43,7 @@ from oryon.data.bop import (
     write_scene_gt,
     write_scene_gt_info,
 )
-from oryon.data.images import write_mask
+from oryon.data.images import write_depth, write_mask
 from oryon.data.safe_pickle import load_numpy_pickle
 from oryon.errors import OryonInputError
 from oryon.io import read_json, write_json_atomic
@@ -176,7 +176,7 @@ def convert_scene(scene_src: Path, scene_out: Path, scene_id: int, gts_dir: Path
         image_path(scene_out, "rgb", im).parent.mkdir(parents=True, exist_ok=True)
         image_path(scene_out, "depth", im).parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(f"{base}_color.png", image_path(scene_out, "rgb", im))
-        cv2.imwrite(str(image_path(scene_out, "depth", im)), depth)
+        write_depth(image_path(scene_out, "depth", im), depth, depth_scale=1.0)
         gts[im], infos[im] = [], []
         for gt_idx, ((mask_id, _, name), RT) in enumerate(zip(present, RTs)):
             if name not in obj_ids:

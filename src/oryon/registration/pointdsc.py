@@ -28,6 +28,7 @@ from torch import nn
 import torch.nn.functional as F
 
 from oryon.errors import OryonInputError
+from oryon.settings import setting, validate_settings
 from oryon.registration.result import (
     MIN_CORRESPONDENCES,
     RegistrationResult,
@@ -48,16 +49,19 @@ class PointDSCConfig:
     authors never pass it, so it stays 0.10 while nms_radius takes config.json's inlier_threshold.
     """
 
-    in_dim: int = 6
-    num_layers: int = 12
-    num_channels: int = 128
-    num_iterations: int = 10
-    ratio: float = 0.1
-    sigma_d: float = 0.1
-    k: int = 40
-    nms_radius: float = 0.1
-    inlier_threshold: float = 0.1
-    refine_iterations: int = 20
+    in_dim: int = setting(6, choices=(6,))  # a correspondence is (p, q)
+    num_layers: int = setting(12, ge=1)
+    num_channels: int = setting(128, ge=2)
+    num_iterations: int = setting(10, ge=1)
+    ratio: float = setting(0.1, gt=0.0, le=1.0)
+    sigma_d: float = setting(0.1, gt=0.0)
+    k: int = setting(40, ge=1)
+    nms_radius: float = setting(0.1, ge=0.0)
+    inlier_threshold: float = setting(0.1, gt=0.0)
+    refine_iterations: int = setting(20, ge=0)
+
+    def __post_init__(self) -> None:
+        validate_settings(self)
 
     @classmethod
     def from_release_json(cls, path: Path) -> "PointDSCConfig":
@@ -68,7 +72,7 @@ class PointDSCConfig:
                        num_channels=int(raw["num_channels"]), num_iterations=int(raw["num_iterations"]),
                        ratio=float(raw["ratio"]), sigma_d=float(raw["sigma_d"]), k=int(raw["k"]),
                        nms_radius=float(raw["inlier_threshold"]))
-        except (OSError, ValueError, KeyError, TypeError) as e:
+        except (OSError, ValueError, KeyError, TypeError, OryonInputError) as e:
             raise OryonInputError(f"cannot read PointDSC config {path}: {e}") from None
 
 
