@@ -1,5 +1,5 @@
-"""`oryon` command line: synth, preview, stats, train, evaluate, table, report, estimate, import-weights,
-doctor, demo, app.
+"""`oryon` command line: synth, preview, stats, train, evaluate, table, report, paper-table, convert-real275,
+import-pairs, estimate, import-weights, doctor, demo, app.
 
 Every sub-command turns bad input into one line on stderr and exit code 2; Ctrl-C exits with 130
 (long jobs resume where they stopped when run again).
@@ -19,6 +19,13 @@ from oryon.errors import OryonInputError
 def _add_overrides(p: argparse.ArgumentParser, example: str = "registration.solver=ransac") -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help=f"override a config field, e.g. --set {example} (repeatable)")
+
+
+def pipeline_overrides(overrides: list[str]) -> list[str]:
+    """Evaluation overrides: pipeline sections (`registration.`, `matching.`) may be named without the
+    `pipeline.` prefix, as for `oryon estimate`."""
+    sections = ("registration.", "matching.")
+    return [f"pipeline.{o}" if o.strip().startswith(sections) else o for o in overrides]
 
 
 def cmd_synth(a) -> int:
@@ -66,7 +73,10 @@ def cmd_train(a) -> int:
 
     cfg = apply_overrides(TrainConfig(preset=a.preset, epochs=a.epochs), a.overrides)
     ckpt = train(a.data, a.out, cfg, split=a.split)
-    print(f"wrote {ckpt}")
+    from oryon.training.distributed import global_rank
+
+    if global_rank() == 0:  # DDP: the other ranks write nothing
+        print(f"wrote {ckpt}")
     return 0
 
 
@@ -81,7 +91,7 @@ def cmd_evaluate(a) -> int:
     cfg.pipeline.model = a.model
     if a.solver is not None:
         cfg.pipeline.registration.solver = a.solver
-    cfg = apply_overrides(cfg, a.overrides)
+    cfg = apply_overrides(cfg, pipeline_overrides(a.overrides))
     summary = evaluate(a.data, a.out, cfg, split=a.split)
     print(results_table([summary]))
     print(json.dumps({k: summary[k] for k in ("n_pairs", "n_failed", "seconds_per_pair")}))
@@ -97,6 +107,29 @@ def cmd_table(a) -> int:
     if a.out:
         Path(a.out).write_text(text)
     print(text, end="")
+    return 0
+
+
+def cmd_paper_table(a) -> int:
+    from oryon.evaluation.paper_table import paper_table, paper_table_config
+
+    datasets = {k: v for k, v in (("real275", a.real275), ("tyol", a.tyol)) if v}
+    cfg = paper_table_config(a.model, pipeline_overrides(a.overrides), a.limit, a.workers)
+    print(paper_table(datasets, a.out, cfg, runs_dir=a.runs), end="")
+    return 0
+
+
+def cmd_convert_real275(a) -> int:
+    from oryon.data.real275 import convert_real275
+
+    print(json.dumps(convert_real275(a.nocs, a.out, symmetry_axis=a.symmetry_axis)))
+    return 0
+
+
+def cmd_import_pairs(a) -> int:
+    from oryon.data.paper_pairs import import_pairs
+
+    print(json.dumps(import_pairs(a.oryon_data, a.dataset, a.root, split=a.split, out=a.out)))
     return 0
 
 
@@ -268,7 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", default="oryon", choices=METHODS,
                    help="fpfh: the training-free 3D baseline (FPFH + RANSAC + ICP on the masked clouds)")
     p.add_argument("--prior", default="predicted", choices=PRIORS)
-    p.add_argument("--solver", default=None, choices=SOLVERS, help="default: registration.solver's (ransac)")
+    p.add_argument("--solver", default=None, choices=SOLVERS,
+                   help="default: registration.solver's (ransac); pointdsc needs --set registration.pointdsc_weights=PATH")
     p.add_argument("--prompt", default="full", choices=PROMPTS, help="prompt variant (the paper's prompt ablation)")
     p.add_argument("--model", default="lite", help="preset name or checkpoint path")
     p.add_argument("--limit", type=int, default=None)
@@ -286,6 +320,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="the .html file to write")
     p.add_argument("--no-thumbnails", action="store_true", help="skip the pair thumbnails (no dataset needed)")
     p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("paper-table", help="the paper's Tables 1-2 (REAL275, Toyota-Light) with its numbers beside ours")
+    p.add_argument("--real275", default=None, help="REAL275 as BOP (oryon convert-real275) with the authors' pairs")
+    p.add_argument("--tyol", default=None, help="Toyota-Light (BOP) with the authors' pairs (oryon import-pairs)")
+    p.add_argument("--out", required=True, help="markdown file to write")
+    p.add_argument("--runs", default=None, help="folder for the evaluation runs (default: OUT's name + '-runs')")
+    p.add_argument("--model", default="paper", help="preset or checkpoint (the paper's model: paper)")
+    p.add_argument("--limit", type=int, default=None, help="first N pairs of each dataset only")
+    p.add_argument("--workers", type=int, default=2)
+    _add_overrides(p)
+    p.set_defaults(func=cmd_paper_table)
+
+    p = sub.add_parser("convert-real275", help="REAL275 (NOCS real_test, obj_models, gts) -> BOP, as the Oryon authors prepare it")
+    p.add_argument("nocs", help="folder with real_test/, obj_models/real_test/ and gts/real_test/")
+    p.add_argument("--out", required=True)
+    p.add_argument("--symmetry-axis", default="z", choices=["x", "y", "z"],
+                   help="axis of the continuous symmetry of bottles, bowls, cans (the authors use z)")
+    p.set_defaults(func=cmd_convert_real275)
+
+    p = sub.add_parser("import-pairs", help="the Oryon authors' test pairs and prompts (oryon_data.zip) -> a pair list")
+    p.add_argument("oryon_data", help="oryon_data.zip or its unzipped folder")
+    p.add_argument("--dataset", required=True, choices=["real275", "tyol"])
+    p.add_argument("--root", required=True, help="the BOP dataset (REAL275 after convert-real275, Toyota-Light as is)")
+    p.add_argument("--split", default=None, help="their split name (default: the only one in the zip)")
+    p.add_argument("--out", default=None, help="pair list to write (default ROOT/pairs/test.json)")
+    p.set_defaults(func=cmd_import_pairs)
 
     p = sub.add_parser("estimate", help="estimate an object's relative pose between your two RGB-D views")
     for side in ("anchor", "query"):

@@ -16,6 +16,7 @@ import numpy as np
 from tqdm import tqdm
 
 from oryon.baselines.fpfh import FpfhBaselineConfig
+from oryon.baselines.sift import SiftConfig
 from oryon.config import PipelineConfig
 from oryon.data.bop import BopDataset, scene_dir
 from oryon.errors import OryonInputError, warn
@@ -25,14 +26,15 @@ from oryon.settings import setting, validate_settings
 METHODS = ("oryon", "sift", "xfeat", "fpfh", "gt-corr")
 PRIORS = ("predicted", "oracle")
 PROMPTS = ("full", "name", "misleading", "object")
-SOLVER_LABELS = {"spectral": "Spectral", "ransac": "RANSAC"}
+SOLVER_LABELS = {"spectral": "Spectral", "ransac": "RANSAC", "pointdsc": "PointDSC"}
 
 
 @dataclass
 class EvalConfig:
     """What to evaluate. `prior` is the mask that restricts matching (GT visible masks for `oracle`,
     Oryon's predicted masks for `predicted`); gt-corr always uses oracle masks. The model, the solver and
-    every other pipeline setting live in `pipeline` (one home: `--model` and `--solver` set them)."""
+    every other pipeline setting live in `pipeline` (one home: `--model` and `--solver` set them).
+    `sift` configures the SIFT baseline (`--set sift.mode=paper` for the authors' variant)."""
 
     method: str = setting("oryon", choices=METHODS)
     prior: str = setting("predicted", choices=PRIORS)
@@ -41,6 +43,7 @@ class EvalConfig:
     workers: int = setting(2, ge=1)
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
     fpfh: FpfhBaselineConfig = field(default_factory=FpfhBaselineConfig)
+    sift: SiftConfig = field(default_factory=SiftConfig)
 
     def __post_init__(self) -> None:
         validate_settings(self)
@@ -48,6 +51,11 @@ class EvalConfig:
     def validate(self) -> "EvalConfig":
         validate_settings(self)
         self.pipeline.registration.__post_init__()
+        reg = self.pipeline.registration
+        if reg.solver == "pointdsc":  # load (and check) the weights now, not in every worker
+            from oryon.registration.pointdsc import get_pointdsc
+
+            get_pointdsc(reg.pointdsc_weights, reg.pointdsc_random_weights, reg.seed)
         return self
 
     @property
@@ -62,6 +70,8 @@ class EvalConfig:
         if self.method == "oryon":
             parts = [pc.matching.descriptor] + ["verify"] * pc.registration.verify + ["ICP"] * pc.registration.icp
             method += f" ({', '.join(parts)})"
+        if self.method == "sift" and self.sift.mode == "paper":
+            method += " (paper)"
         if self.prompt != "full":
             method += f" (prompt: {self.prompt})"
         mask = "Oracle" if self.method == "gt-corr" or self.prior == "oracle" else "Predicted"
@@ -94,7 +104,8 @@ class _Worker:
         if cfg.method not in ("oryon", "fpfh"):
             from oryon.baselines import make_matcher
 
-            self.matcher = make_matcher("gt" if cfg.method == "gt-corr" else cfg.method)
+            self.matcher = make_matcher("gt" if cfg.method == "gt-corr" else cfg.method,
+                                        cfg.sift if cfg.method == "sift" else None)
 
     def eval_object(self, obj_id: int):
         from oryon.metrics import EvalObject

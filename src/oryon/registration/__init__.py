@@ -1,9 +1,9 @@
 """Robust registration of 3D correspondences: T_aq with P_q ~ T_aq P_a (mm).
 
 `register` dispatches to RANSAC + Kabsch with an edge-length checker (default, chosen on the validation
-split for shape matches) or to the spectral solver (the paper uses PointDSC, whose weights cannot be had
-offline, so this is its training-free spatial-consistency core with SC2-PCR's second-order consistency),
-then refines with ICP (point-to-plane by default).
+split for shape matches), to the spectral solver (PointDSC's training-free spatial-consistency core with
+SC2-PCR's second-order consistency) or to PointDSC itself (the paper's solver; it needs the released
+3DMatch weights, `registration.pointdsc_weights`), then refines with ICP (point-to-plane by default).
 
 With `verify`, the solver proposes several hypotheses and the one most consistent with the observed
 depth of both views wins (`oryon.registration.verify`); the confidence is then that consistency score.
@@ -25,7 +25,7 @@ from oryon.registration.result import RegistrationResult, confidence, residuals
 from oryon.registration.spectral import spectral_registration
 from oryon.registration.verify import DepthEvidence, best_verified, consistency_score, flipped_hypotheses
 
-SOLVERS = ("spectral", "ransac")
+SOLVERS = ("spectral", "ransac", "pointdsc")
 
 
 @dataclass
@@ -42,6 +42,10 @@ class RegistrationConfig:
         of the `verify_flips` best hypotheses join the candidates; with `icp`, the `verify_refine` most
         consistent candidates are refined by a short ICP (`verify_icp_iterations` on `verify_icp_points`
         points per view) and scored again.
+    pointdsc_weights: the released PointDSC (model_best.pkl with its config.json, or the unzipped
+        `pretrained_models` folder); pointdsc_random_weights runs seeded random weights instead (checks
+        only). PointDSC's own thresholds come from its config.json (metres); inlier_threshold only counts
+        inliers.
     """
 
     solver: str = setting("ransac", choices=SOLVERS)
@@ -68,6 +72,8 @@ class RegistrationConfig:
     verify_refine: int = setting(8, ge=0)
     verify_icp_iterations: int = setting(10, ge=1)
     verify_icp_points: int = setting(500, ge=3)
+    pointdsc_weights: str | None = None
+    pointdsc_random_weights: bool = False
 
     def __post_init__(self) -> None:
         validate_settings(self)
@@ -107,6 +113,11 @@ def register(
         result = ransac_kabsch(P_a, P_q, cfg.inlier_threshold, cfg.ransac_iterations, cfg.seed,
                                saturation=cfg.confidence_saturation, num_hypotheses=count,
                                edge_ratio=cfg.ransac_edge_ratio)
+    elif cfg.solver == "pointdsc":  # one hypothesis (its final_trans), also under verify
+        from oryon.registration.pointdsc import get_pointdsc, pointdsc_registration  # torch only when asked
+
+        net = get_pointdsc(cfg.pointdsc_weights, cfg.pointdsc_random_weights, cfg.seed)
+        result = pointdsc_registration(P_a, P_q, net, cfg.inlier_threshold, cfg.confidence_saturation)
     else:
         result = spectral_registration(P_a, P_q, cfg.inlier_threshold, max_seeds=cfg.spectral_max_seeds,
                                        k1=cfg.spectral_k1, k2=cfg.spectral_k2,

@@ -4,7 +4,9 @@ Resumable: Lightning's ``OUT/last.ckpt`` (written every ``checkpoint_seconds``, 
 training ends) is picked up when the same command runs again; ``OUT/train_settings.json`` records the
 settings the weights are trained with, and a rerun with other ones is refused. The result
 is ``OUT/oryon-<preset>.safetensors`` (trainable weights + model config) and ``OUT/train_log.json``.
-Multi-GPU works through Lightning's DDP with no code change (``--set devices=4``).
+Multi-GPU: Lightning's DDP (``--set devices=4``, or one process per GPU under torchrun / SLURM with
+``--set strategy=ddp``); feature preparation, logging, checkpoints and the export run on rank zero only
+(`oryon.training.distributed`).
 """
 from __future__ import annotations
 
@@ -30,6 +32,7 @@ logger = logging.getLogger(__name__)
 
 PRECISIONS = ("32-true", "16-mixed", "bf16-mixed", "64-true", "bf16-true", "16-true")
 ACCELERATORS = ("auto", "cpu", "gpu", "cuda", "mps")
+STRATEGIES = ("auto", "ddp", "ddp_spawn", "ddp_find_unused_parameters_true")  # Lightning's, one GPU or DDP
 
 
 def _accelerator_problem(name: str) -> str | None:
@@ -50,6 +53,7 @@ class TrainConfig:
     precision: str = setting("32-true", choices=PRECISIONS)
     accelerator: str = setting("auto", choices=ACCELERATORS, check=_accelerator_problem)
     devices: str = "auto"
+    strategy: str = setting("auto", choices=STRATEGIES)
     num_workers: int = setting(0, ge=0)
     checkpoint_seconds: float = setting(300.0, gt=0.0)  # OUT/last.ckpt is refreshed this often (and on Ctrl-C)
     cache_dir: str | None = None
@@ -65,7 +69,8 @@ class TrainConfig:
 
 
 # may change between runs of one training job: how long it runs and where it runs
-_RUN_ONLY = ("epochs", "num_workers", "cache_dir", "accelerator", "devices", "checkpoint_seconds")
+_RUN_ONLY = ("epochs", "num_workers", "cache_dir", "accelerator", "devices", "strategy",
+             "checkpoint_seconds")
 
 
 def _claim_run(out: Path, cfg: TrainConfig, data_root, split: str, plist: Path) -> dict:
@@ -98,6 +103,7 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
     from oryon.model import create_model
     from oryon.training.cache import FeatureCache
     from oryon.training.data import PairFeatureDataset, prepare
+    from oryon.training.distributed import rank_zero_first
     from oryon.training.module import OryonLitModule
 
     cfg = cfg or TrainConfig()
@@ -118,7 +124,9 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
     cache = FeatureCache(cfg.cache_dir or out / "cache", model.cfg.encoder,
                          weights=f"{cfg.preset} {weights} {Path(data_root).resolve()} {split}")
     t0 = time.perf_counter()
-    records = prepare(ds, pairs, cache, model, model.cfg.output_size, progress=progress)
+    records = rank_zero_first(
+        lambda is_zero: prepare(ds, pairs, cache, model, model.cfg.output_size, progress=progress and is_zero),
+        cache.root, json.dumps([cache.fingerprint, [p.pair_id for p in pairs]], sort_keys=True))
     t_prepare = time.perf_counter() - t0
     if not records:
         raise OryonInputError("no training pair has GT matches")
@@ -150,7 +158,8 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
     lit = OryonLitModule(model, cfg.loss, cfg.optim)
     trainer = L.Trainer(
         default_root_dir=out, max_epochs=cfg.epochs, precision=cfg.precision, accelerator=cfg.accelerator,
-        devices=cfg.devices, logger=L.pytorch.loggers.CSVLogger(out, name="logs"), log_every_n_steps=5,
+        devices=cfg.devices, strategy=cfg.strategy,
+        logger=L.pytorch.loggers.CSVLogger(out, name="logs"), log_every_n_steps=5,
         callbacks=[ModelCheckpoint(dirpath=out, save_last=True, save_top_k=0,
                                    train_time_interval=timedelta(seconds=cfg.checkpoint_seconds)),
                    epoch_seed, _SaveOnInterrupt()],
@@ -166,6 +175,8 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
     trainer.save_checkpoint(resume)  # a rerun of a finished job resumes at its end instead of retraining
     t_fit = time.perf_counter() - t0
     ckpt = out / f"oryon-{cfg.preset}.safetensors"
+    if not trainer.is_global_zero:  # DDP: rank zero writes the model and the log
+        return ckpt
     lit.export(ckpt)
     steps = trainer.global_step
     log = {
@@ -174,7 +185,7 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
         "prepare_seconds": t_prepare, "fit_seconds_this_run": t_fit, "epochs": trainer.current_epoch,
         "steps": steps, "samples_per_second": (steps - epoch_seed.start_step) * cfg.batch_size / max(t_fit, 1e-9),
         "final_metrics": {k: float(v) for k, v in trainer.callback_metrics.items()},
-        "trainable_parameters": model.num_trainable_parameters(),
+        "trainable_parameters": model.num_trainable_parameters(), "world_size": trainer.world_size,
     }
     write_json_atomic(out / "train_log.json", log)
     logger.info("trained: %s", json.dumps({k: log[k] for k in ("pairs", "epochs", "steps", "prepare_seconds",
