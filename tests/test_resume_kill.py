@@ -30,8 +30,10 @@ def interrupt_when(argv, ready, sig, timeout=240) -> int:
     """Run `oryon ARGV` in a real process, send `sig` as soon as `ready()` holds; its exit code
     (None when it finished before it could be interrupted)."""
     env = {**os.environ, "PYTHONPATH": SRC}
+    # a shell's background jobs ignore SIGINT and children inherit that: restore Ctrl-C as a user has it
     proc = subprocess.Popen([sys.executable, "-m", "oryon.cli", *map(str, argv)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     end = time.monotonic() + timeout
     while not ready() and proc.poll() is None and time.monotonic() < end:
         time.sleep(0.02)

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import json
 import logging
+import signal
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from datetime import timedelta
@@ -147,9 +149,34 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
             dataset.epoch = trainer.current_epoch
 
     class _SaveOnInterrupt(L.Callback):
-        """Ctrl-C: save OUT/last.ckpt where training stopped, so that the rerun continues from there."""
+        """Ctrl-C: save OUT/last.ckpt where training stopped, so that the rerun continues from there.
+
+        The signal only sets a flag and the stop happens between two steps: raised anywhere, Ctrl-C can
+        land inside a native reader (safetensors turns it into a ValueError) and end in a traceback."""
+
+        requested, previous = False, None
+
+        def _request(self, signum, frame):
+            self.requested = True
+
+        def on_fit_start(self, trainer, pl_module):
+            if threading.current_thread() is threading.main_thread():
+                self.previous = signal.signal(signal.SIGINT, self._request)
+
+        def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+            if self.requested:
+                raise KeyboardInterrupt
+
+        def _restore(self):
+            if self.previous is not None:
+                signal.signal(signal.SIGINT, self.previous)
+                self.previous = None
+
+        def on_fit_end(self, trainer, pl_module):
+            self._restore()
 
         def on_exception(self, trainer, pl_module, exception):
+            self._restore()
             if isinstance(exception, KeyboardInterrupt):
                 trainer.save_checkpoint(resume)
 
