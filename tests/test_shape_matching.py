@@ -11,9 +11,10 @@ from oryon.data.pairs import load_pairs, pairs_path
 from oryon.data.scenes import SynthConfig
 from oryon.demo import load_example, pose_error
 from oryon.descriptors import GeometricConfig, object_cloud, object_clouds, point_descriptors
-from oryon.geometry import axis_angle_to_R, backproject, make_K, make_T, transform_points
+from oryon.data.images import resize_mask
+from oryon.geometry import axis_angle_to_R, backproject, make_K, make_T, subsample, transform_points
 from oryon.matching import MatchingConfig, match_features, match_points
-from oryon.pipeline import EVIDENCE_POINTS, OryonPipeline, _subsample, resize_mask
+from oryon.pipeline import EVIDENCE_POINTS, OryonPipeline
 from oryon.registration import DepthEvidence, RegistrationConfig, register
 from oryon.registration.verify import best_verified, flipped_hypotheses
 
@@ -46,7 +47,7 @@ def test_fpfh_is_invariant_to_a_rigid_motion():
 
 
 def _evidence(view, mask):
-    return DepthEvidence(_subsample(backproject(view.depth, view.K, mask)[0], EVIDENCE_POINTS, 0), view.depth, view.K, mask)
+    return DepthEvidence(subsample(backproject(view.depth, view.K, mask)[0], EVIDENCE_POINTS, 0), view.depth, view.K, mask)
 
 
 def _example_masks():

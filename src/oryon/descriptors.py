@@ -84,7 +84,7 @@ def voxel_size(cloud_a: np.ndarray, cloud_q: np.ndarray, cfg: GeometricConfig) -
     return max(visible_extent(cloud_a), visible_extent(cloud_q)) * cfg.voxel_fraction
 
 
-def _o3d():
+def open3d_module():
     try:
         import open3d as o3d
     except ImportError:  # an optional dependency: the visual matcher works without it
@@ -97,7 +97,7 @@ def object_cloud(points: np.ndarray, K: np.ndarray, voxel: float, cfg: Geometric
 
     K: (3, 3) intrinsics of the view, to give each downsampled point its pixel.
     """
-    o3d = _o3d()
+    o3d = open3d_module()
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
     pcd = pcd.voxel_down_sample(voxel)
     if cfg.outlier_neighbours > 0 and len(pcd.points) > cfg.outlier_neighbours:

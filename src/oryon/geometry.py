@@ -160,3 +160,10 @@ def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0,
     x = x / np.linalg.norm(x)
     y = np.cross(z, x)
     return make_T(np.stack([x, y, z], axis=1), eye)
+
+
+def subsample(points: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
+    """At most `count` of the (N, 3) points, drawn without replacement (seeded); all of them if N <= count."""
+    if len(points) <= count:
+        return points
+    return points[np.random.default_rng(seed).choice(len(points), count, replace=False)]

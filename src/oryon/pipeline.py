@@ -23,7 +23,7 @@ from oryon.data.images import resize_mask, write_mask
 from oryon.data.prompts import check_prompt
 from oryon.data.view import View, depth_unit_hint
 from oryon.errors import OryonInputError
-from oryon.geometry import backproject
+from oryon.geometry import backproject, subsample
 from oryon.io import write_json_atomic
 from oryon.mask_refine import refine_mask
 from oryon.matching import Matches, lift_matches, match_features, match_points
@@ -77,12 +77,6 @@ class PoseResult:
                 f"{sum(self.timings.values()):.2f} s")
 
 
-def _subsample(points: np.ndarray, count: int, seed: int) -> np.ndarray:
-    if len(points) <= count:
-        return points
-    return points[np.random.default_rng(seed).choice(len(points), count, replace=False)]
-
-
 def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
                cfg: PipelineConfig, timings: dict | None = None) -> PoseResult:
     """Lift pixel matches to 3D with depth and register them: the path every method shares."""
@@ -96,8 +90,8 @@ def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, 
                   "cloud_q": backproject(query.depth, query.K, mask_q)[0]}
     if rc.verify:
         clouds["evidence"] = (
-            DepthEvidence(_subsample(clouds["cloud_a"], EVIDENCE_POINTS, rc.seed), anchor.depth, anchor.K, mask_a),
-            DepthEvidence(_subsample(clouds["cloud_q"], EVIDENCE_POINTS, rc.seed), query.depth, query.K, mask_q))
+            DepthEvidence(subsample(clouds["cloud_a"], EVIDENCE_POINTS, rc.seed), anchor.depth, anchor.K, mask_a),
+            DepthEvidence(subsample(clouds["cloud_q"], EVIDENCE_POINTS, rc.seed), query.depth, query.K, mask_q))
     reg: RegistrationResult = register(P_a, P_q, rc, **clouds)
     timings["registration"] = time.perf_counter() - t0
     T, reason = reg.T, reg.reason

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from oryon.descriptors import GeometricConfig, ObjectCloud, _o3d, object_clouds
+from oryon.descriptors import GeometricConfig, ObjectCloud, open3d_module, object_clouds
 from oryon.matching import Matches
 from oryon.registration.result import RegistrationResult
 from oryon.settings import setting, validate_settings
@@ -40,7 +40,7 @@ class FpfhBaselineConfig:
 
 
 def _pcd(cloud: ObjectCloud):
-    o3d = _o3d()
+    o3d = open3d_module()
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud.points))
     pcd.normals = o3d.utility.Vector3dVector(cloud.normals)
     return pcd
@@ -56,7 +56,7 @@ def fpfh_registration(depth_a: np.ndarray, K_a: np.ndarray, mask_a: np.ndarray, 
     (confidence = RANSAC fitness: the share of anchor points with a query point within the inlier distance).
     """
     cfg = cfg or FpfhBaselineConfig()
-    o3d = _o3d()
+    o3d = open3d_module()
     reg = o3d.pipelines.registration
     cloud_a, cloud_q = object_clouds(depth_a, K_a, mask_a, depth_q, K_q, mask_q, cfg.geometric)
     if min(len(cloud_a), len(cloud_q)) < MIN_POINTS:

@@ -10,7 +10,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from oryon.errors import OryonInputError
-from oryon.geometry import axis_angle_to_R, kabsch, make_T, transform_points
+from oryon.geometry import axis_angle_to_R, kabsch, make_T, subsample, transform_points
 from oryon.registration.result import MIN_CORRESPONDENCES
 
 
@@ -69,12 +69,10 @@ def icp_refine(
     src, dst = _check_cloud(src_points, "source"), _check_cloud(dst_points, "target")
     if len(src) < MIN_CORRESPONDENCES or len(dst) < MIN_CORRESPONDENCES:
         return T
-    if len(src) > max_points:
-        src = src[np.random.default_rng(seed).choice(len(src), max_points, replace=False)]
+    src = subsample(src, max_points, seed)
     normals = None
     if point_to_plane:
-        if len(dst) > 2 * max_points:  # normals cost kNN per point: a denser target adds little
-            dst = dst[np.random.default_rng(seed + 1).choice(len(dst), 2 * max_points, replace=False)]
+        dst = subsample(dst, 2 * max_points, seed + 1)  # normals cost kNN per point: a denser target adds little
         normals = surface_normals(dst)
     tree = cKDTree(dst)
     T_cur = np.asarray(T, dtype=np.float64)
