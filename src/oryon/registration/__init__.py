@@ -135,8 +135,9 @@ def register(
             top = np.argsort(-scores, kind="stable")[: cfg.verify_refine]
             refined = np.stack([icp_refine(T, src, dst, cfg.verify_icp_iterations, cfg.icp_max_distance,
                                            cfg.icp_trim_ratio, seed=cfg.seed) for T in hypotheses[top]])
-            hypotheses = np.concatenate([hypotheses, refined])
-            best, scores = best_verified(hypotheses, anchor, query, cfg.verify_tolerance, cfg.free_space_weight)
+            _, refined_scores = best_verified(refined, anchor, query, cfg.verify_tolerance, cfg.free_space_weight)
+            hypotheses, scores = np.concatenate([hypotheses, refined]), np.concatenate([scores, refined_scores])
+            best = int(np.argmax(scores))
         T, score = hypotheses[best], scores[best]
     if cfg.icp:
         T_icp = icp_refine(T, cloud_a, cloud_q, cfg.icp_iterations, cfg.icp_max_distance, cfg.icp_trim_ratio,
