@@ -6,7 +6,8 @@ import pytest
 import trimesh
 
 from oryon.data.assets import import_catalogs, import_user_mesh
-from oryon.data.catalog import CATALOG_DIR, AssetConfig, load_catalog_parts, parse_properties, tabletop_entries
+from oryon.data.catalog import (CATALOG_DIR, AssetConfig, config_fingerprint, load_catalog_parts, miniature_entries,
+                                parse_properties, tabletop_entries)
 from oryon.data.descriptions import colour_name, describe, dominant_colours
 from oryon.data.symmetry import find_symmetries
 from oryon.data.taxonomy import object_category, split_objects
@@ -135,6 +136,28 @@ def test_catalog_split_has_heldout_categories():
     train_cats = {objects[i]["category"] for i, s in split.items() if s == "train"}
     assert set(AssetConfig().heldout_categories) <= test_cats - train_cats
     assert 0.15 < sum(s == "test" for s in split.values()) / len(split) < 0.4
+
+
+@requires_catalogs
+def test_miniatures_add_training_objects_and_leave_the_test_split_alone(tmp_path):
+    # the tabletop import keeps the identity its datasets were made with
+    assert config_fingerprint(AssetConfig(), None) == "1f43345fb112"
+    assert config_fingerprint(AssetConfig(scope="all"), None) != config_fingerprint(AssetConfig(), None)
+    cfg = AssetConfig(scope="all")
+    minis = miniature_entries(cfg)
+    assert len(minis) > 300 and not {e.source_id for e in minis} & {e.source_id for e in tabletop_entries(cfg)}
+    assert all(100.0 - 1e-6 <= 10 * max(e.width, e.depth, e.height) <= 350.0 + 1e-6 for e in minis)
+    sofa, yucca = "BlendSwap-CC-0#132", "BlendSwap-CC-BY#85"  # a sofa, and a plant (a held-out category)
+    tabletop = import_catalogs(tmp_path / "tabletop", AssetConfig(), only=FEW)
+    both = import_catalogs(tmp_path / "all", cfg, only=FEW + [sofa, yucca])
+    assert {k: (v["name"], v["split"]) for k, v in both.items() if k in tabletop} == \
+        {k: (v["name"], v["split"]) for k, v in tabletop.items()}
+    extra = {k: v for k, v in both.items() if k not in tabletop}
+    assert [(v["name"], v["category"], v["split"], v["miniature"]) for v in extra.values()] == \
+        [("Sofa", "sofa", "train", True)]
+    assert min(extra) > max(tabletop)
+    size = max(read_models_info(tmp_path / "all" / "models_info.json")[min(extra)][k] for k in ("size_x", "size_y", "size_z"))
+    assert 100.0 <= size <= 351.0
 
 
 def test_import_user_mesh(tmp_path):

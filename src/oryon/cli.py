@@ -33,9 +33,11 @@ def cmd_synth(a) -> int:
 
     from oryon.config import apply_overrides
 
+    from oryon.data.catalog import AssetConfig
+
     cfg = apply_overrides(SynthConfig(depth_noise=a.depth_noise), a.overrides)
     summary = synthesize(a.out, a.split, a.pairs, a.seed, config=cfg, progress=True, models_from=a.models,
-                         restart=a.restart)
+                         restart=a.restart, asset_config=AssetConfig(scope=a.objects))
     print(json.dumps(summary))
     return 0
 
@@ -251,6 +253,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--models", default=None,
                    help="a models folder to render (e.g. made with `oryon add-object`) instead of the catalogs")
+    p.add_argument("--objects", choices=["tabletop", "all"], default="tabletop",
+                   help="all: add every other catalog model as a training-only miniature (more names to learn)")
     p.add_argument("--restart", action="store_true",
                    help="OUT's split was made with other arguments: delete its scenes and render again")
     _add_overrides(p, "views_per_scene=4")

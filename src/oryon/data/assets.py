@@ -24,7 +24,7 @@ import trimesh
 from oryon.data import symmetry
 from oryon.data.bop import compute_model_info, write_models_info
 from oryon.data.catalog import (CATALOG_LICENCES, AssetConfig, config_fingerprint, load_catalog_parts,
-                                tabletop_entries)
+                                miniature_entries, tabletop_entries)
 from oryon.data.descriptions import describe, dominant_colours
 from oryon.data.meshes import (bake_vertex_colours, fit_parts, load_user_mesh, normalise_parts, surface_samples,
                                write_model_files)
@@ -85,6 +85,9 @@ def import_catalogs(models_dir: str | Path, config: AssetConfig = AssetConfig(),
                     progress: bool = False) -> dict[int, dict]:
     """Import all tabletop catalog models into `models_dir` (BOP models + models_info + objects.json).
 
+    With ``config.scope == "all"`` the other usable models follow as training-only miniatures (ids after
+    the tabletop ones, which keep their ids and split); a miniature of a held-out category, or named
+    like a test object, is left out.
     Cached: when `models_dir` already holds an import made with the same config, nothing is redone.
     Args:
         only: optional iterable of source ids ("Scopia#123") or names ("Teapot") to import.
@@ -96,34 +99,54 @@ def import_catalogs(models_dir: str | Path, config: AssetConfig = AssetConfig(),
     fp = config_fingerprint(config, only)
     if stamp.is_file() and read_json(stamp).get("fingerprint") == fp and (models_dir / "objects.json").is_file():
         return {int(k): v for k, v in read_json(models_dir / "objects.json").items()}
-    entries = tabletop_entries(config)
+    tabletop = tabletop_entries(config)
+    miniatures = miniature_entries(config) if config.scope == "all" else []
     if only:
         keys = set(only)
-        entries = [e for e in entries if e.source_id in keys or e.name in keys]
+        tabletop, miniatures = ([e for e in entries if e.source_id in keys or e.name in keys]
+                                for entries in (tabletop, miniatures))
     infos, objects = {}, {}
-    it = entries
-    if progress:
-        from tqdm import tqdm
-        it = tqdm(entries, desc="importing models", unit="model")
-    for obj_id, e in enumerate(it, start=1):
+
+    def add(obj_id: int, e, category: str) -> dict | None:
         try:
             parts = load_catalog_parts(e, config.catalog_dir, config.max_texture_px)
         except Exception as err:  # a broken catalog model is skipped, not fatal
             logger.warning("skipping %s (%s): %s", e.source_id, e.name, err)
-            continue
-        category = object_category(e.name)
+            return None
         baked = bake_vertex_colours(parts)
         info, meta = object_record(parts, baked, ObjectSource(
             e.name, category, CATALOG_LICENCES.get(e.catalog, "see catalog"), e.creator, e.catalog, e.model,
             synonyms=CATEGORY_SYNONYMS.get(category, []), symmetric_candidate=bool(SYMMETRY_CANDIDATES.search(e.name))))
         write_model_files(models_dir, obj_id, parts, baked)
         infos[obj_id], objects[obj_id] = info, meta
+        return meta
+
+    bar = _progress(len(tabletop) + len(miniatures), progress)
+    for obj_id, e in enumerate(tabletop, start=1):
+        add(obj_id, e, object_category(e.name))
+        bar.update(1)
+    # the split is made on the tabletop objects alone, so miniatures never move a test object
     for oid, s in split_objects(objects, config).items():
         objects[oid]["split"] = s
+    test_names = {m["name"].casefold() for m in objects.values() if m["split"] == "test"}
+    for obj_id, e in enumerate(miniatures, start=len(tabletop) + 1):
+        bar.update(1)
+        category = object_category(e.name, miniature=True)
+        if category in config.heldout_categories or e.name.casefold() in test_names:
+            continue
+        meta = add(obj_id, e, category)
+        if meta is not None:
+            meta.update(split="train", miniature=True)
+    bar.close()
     write_models_info(models_dir / "models_info.json", infos)
     write_json_atomic(models_dir / "objects.json", {str(k): v for k, v in sorted(objects.items())})
     write_json_atomic(stamp, {"fingerprint": fp, "n_objects": len(objects)})
     return objects
+
+
+def _progress(total: int, on: bool):
+    from tqdm import tqdm
+    return tqdm(total=total, desc="importing models", unit="model", disable=not on)
 
 
 def _size_problem(extent_mm: float, scale_to_mm: float) -> str | None:

@@ -48,11 +48,32 @@ class AssetConfig:
     max_texture_px: int = 1024         # textures are downsized to keep renders fast
     heldout_categories: tuple[str, ...] = ("kettle", "shoe", "camera", "plant")
     test_every: int = 4                # besides held-out categories, ~1 in test_every objects is a test object
+    # "all": also every other usable model (furniture, vehicles, ...) as a training-only miniature,
+    # for more names and shapes to learn grounding from; test objects and categories are unchanged.
+    scope: str = "tabletop"
+    miniature_size_cm: tuple[float, float] = (10.0, 35.0)  # largest side of a miniature, by a hash of its model
+
+    def __post_init__(self) -> None:
+        if self.scope not in SCOPES:
+            raise OryonInputError(f"objects must be one of {', '.join(SCOPES)}, got {self.scope!r}")
+
+    def identity(self) -> dict:
+        """The settings an import depends on; the miniature settings only where they are used, so a
+        tabletop import keeps the identity (cache folder, dataset stamps) it had before they existed."""
+        d = asdict(self)
+        if self.scope == "tabletop":
+            del d["scope"], d["miniature_size_cm"]
+        return d
+
+
+SCOPES = ("tabletop", "all")
+# Catalog sections of no object use: architecture, not furniture.
+_NOT_OBJECTS = {"Staircases", "Doors and windows"}
 
 
 def config_fingerprint(config: AssetConfig, only) -> str:
     """Short hash of an import's settings (the config and the `only` filter): names its cache and stamp."""
-    d = asdict(config)
+    d = config.identity()
     d["only"] = sorted(only) if only else None
     d["version"] = 1
     return hashlib.md5(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
@@ -113,18 +134,38 @@ def read_catalog(path: str | Path) -> list[CatalogEntry]:
     return entries
 
 
-def tabletop_entries(config: AssetConfig = AssetConfig()) -> list[CatalogEntry]:
-    """Catalog entries that fit on a table (sorted by catalog and index, i.e. deterministic)."""
+def _catalog_entries(config: AssetConfig) -> list[CatalogEntry]:
     paths = sorted(Path(config.catalog_dir).glob("*.sh3f"))
     if not paths:
         raise OryonInputError(f"no Sweet Home 3D catalogs (*.sh3f) in {config.catalog_dir}")
+    return [e for p in paths for e in read_catalog(p)]
+
+
+def _usable(dims_cm, config: AssetConfig) -> bool:
+    small, middle, _ = sorted(dims_cm)
+    return middle >= config.min_middle_cm and small >= config.min_thickness_cm
+
+
+def tabletop_entries(config: AssetConfig = AssetConfig()) -> list[CatalogEntry]:
+    """Catalog entries that fit on a table (sorted by catalog and index, i.e. deterministic)."""
+    return [e for e in _catalog_entries(config)
+            if max(e.width, e.depth, e.height) <= config.max_size_cm
+            and _usable((e.width, e.depth, e.height), config) and not _EXCLUDE.search(e.name)]
+
+
+def miniature_entries(config: AssetConfig = AssetConfig()) -> list[CatalogEntry]:
+    """The other usable entries (too large for a table), uniformly rescaled to a largest side in
+    `config.miniature_size_cm`, picked by a hash of the model so that it is the same in every import."""
+    lo, hi = config.miniature_size_cm
     out = []
-    for p in paths:
-        for e in read_catalog(p):
-            dims = sorted((e.width, e.depth, e.height))
-            if (dims[2] <= config.max_size_cm and dims[1] >= config.min_middle_cm
-                    and dims[0] >= config.min_thickness_cm and not _EXCLUDE.search(e.name)):
-                out.append(e)
+    for e in _catalog_entries(config):
+        dims = np.array([e.width, e.depth, e.height])
+        if dims.max() <= config.max_size_cm or e.category in _NOT_OBJECTS or _EXCLUDE.search(e.name):
+            continue
+        u = int(hashlib.md5(e.model.encode()).hexdigest()[:8], 16) / 0xFFFFFFFF
+        w, d, h = dims * (lo + u * (hi - lo)) / dims.max()
+        if _usable((w, d, h), config):
+            out.append(CatalogEntry(**{**asdict(e), "width": w, "depth": d, "height": h}))
     return out
 
 

@@ -123,7 +123,7 @@ def _fingerprint(split: str, seed: int, config: SynthConfig, asset_config: Asset
                  models_from: str | Path | None) -> dict:
     """What the scenes of a split depend on (not the number of pairs: more pairs only add scenes)."""
     if models_from is None:
-        models = {"catalogs": asdict(asset_config)}
+        models = {"catalogs": asset_config.identity()}
     else:
         src = Path(models_from)
         if not (src / "objects.json").is_file():

@@ -53,9 +53,36 @@ SYMMETRY_CANDIDATES = re.compile(r"bottle|flacon|can\b|cup\b|mug|bowl|plate|glas
                                   r"pottery|sugar|ashtray|hashtray|candle|shaker|lip stick|ball|tray|dustbin", re.I)
 
 
-def object_category(name: str) -> str:
-    """Category of an object from its name (first matching keyword), else "household object"."""
-    for pattern, cat in CATEGORY_PATTERNS:
+# Categories of the miniatures (`AssetConfig.scope = "all"`), tried after CATEGORY_PATTERNS; kept
+# apart so that adding words here never moves a tabletop object, and so the test split, to another
+# category. The plant words catch outdoor greenery, a held-out category.
+MINIATURE_PATTERNS: list[tuple[str, str]] = [
+    (r"hedge|bush|flower|palm|shrub|grass|ivy|orchid|spathiphyllum|yucca|tulip|lily|fern|bonsai|ficus|"
+     r"rose\b|daisy|sunflower", "plant"),
+    (r"boot", "shoe"),
+    (r"chair|stool|bench|seat", "chair"),
+    (r"sofa|couch|settee", "sofa"),
+    (r"table|desk", "table"),
+    (r"\bbed\b|bunk|crib|cradle|cot\b", "bed"),
+    (r"cabinet|cupboard|wardrobe|dresser|chest|drawer|shel(f|ves)|bookcase|sideboard|buffet|commode|"
+     r"closet|locker|unit\b", "cabinet"),
+    (r"\bcar\b|truck|\bbus\b|bike|bicycle|motor|scooter|boat|plane|tractor|van\b|trailer", "vehicle"),
+    (r"\bman\b|woman|\bmale|female|\bboy\b|girl|child|person|people|baby|lady|guy|kid|snowman", "figure"),
+    (r"horse|\bcat\b|\bdog\b|bulldog|siamese|bird|duck|fish\b", "animal"),
+    (r"sedan|beetle|ford|jeep|ferrari|porsche", "vehicle"),
+    (r"microwave|blender|cooktop", "kitchen appliance"),
+    (r"bath|shower|toilet|sink|washbasin|bidet|jacuzzi", "bathroom fixture"),
+    (r"fridge|refrigerator|oven|dishwasher|washer|washing|dryer|stove|hood|freezer|hob\b", "appliance"),
+    (r"piano|guitar|drum|violin|harp", "musical instrument"),
+    (r"\btv\b|television|screen|monitor|computer", "screen"),
+    (r"fireplace|stove|heater|radiator|boiler", "heater"),
+]
+
+
+def object_category(name: str, miniature: bool = False) -> str:
+    """Category of an object from its name (first matching keyword), else "household object".
+    miniature: also try MINIATURE_PATTERNS (for the rescaled large models)."""
+    for pattern, cat in CATEGORY_PATTERNS + (MINIATURE_PATTERNS if miniature else []):
         if re.search(pattern, name, re.I):
             return cat
     return "household object"

@@ -1,8 +1,10 @@
 """Training samples from a BOP dataset with a pair list: cached encoder features, GT masks and matches.
 
 `prepare` runs once per dataset (resumable): it encodes every image of the pairs with the frozen
-encoders, encodes every prompt variant (description and its synonym substitutions), and stores the
-GT correspondences of each pair on the output grid. `PairFeatureDataset` then serves the batch dict
+encoders, and the augmented copies of each pair (`oryon.data.augment`: photometric jitter, and the
+target recoloured in both views with its prompt rewritten), encodes every prompt variant
+(description and its synonym substitutions), and stores the GT correspondences of each pair on the
+output grid. `PairFeatureDataset` then serves the batch dict
 documented in `oryon.training.module`.
 """
 from __future__ import annotations
@@ -15,28 +17,68 @@ import torch
 from torch.utils.data import Dataset
 from tqdm import tqdm
 
+from oryon.data.augment import draw_recolouring, photometric_jitter, recolour_prompt, rotate_hue
 from oryon.data.bop import BopDataset
 from oryon.data.images import resize_mask
 from oryon.data.pairs import Pair, gt_correspondences
 from oryon.io import atomic_write
 from oryon.model.oryon import pixels_to_grid
 from oryon.training.cache import FeatureCache
-from oryon.training.module import AugmentConfig, augment_sample
+from oryon.training.module import AugmentConfig, augment_sample, crop_around_target
 
 
 def image_key(pair_side: tuple[int, int]) -> str:
     return f"{pair_side[0]:06d}_{pair_side[1]:06d}"
 
 
-def prompt_variants(pair: Pair, meta: dict) -> list[str]:
-    """The pair's prompt and, for synonym substitution, the same prompt with each synonym as the name."""
-    variants = [pair.prompt]
+def prompt_variants(prompt: str, meta: dict) -> list[str]:
+    """The prompt and, for synonym substitution, the same prompt with each synonym as the name."""
+    variants = [prompt]
     name = (meta.get("name") or "").lower()
     if name:
         pattern = re.compile(re.escape(name), re.I)
-        if pattern.search(pair.prompt):
-            variants += [pattern.sub(s, pair.prompt, count=1) for s in meta.get("synonyms", []) if s]
+        if pattern.search(prompt):
+            variants += [pattern.sub(s, prompt, count=1) for s in meta.get("synonyms", []) if s]
     return variants
+
+
+def _target_pixels(ds: BopDataset, scene: int, im: int, gt_idx: int, rng: np.random.Generator,
+                   n: int = 400) -> np.ndarray:
+    """Up to n (N, 3) uint8 colours of the target's visible pixels in one view (a random sample)."""
+    pixels = ds.rgb(scene, im)[ds.mask_visib(scene, im, gt_idx)]
+    return pixels[rng.choice(len(pixels), min(n, len(pixels)), replace=False)] if len(pixels) else pixels
+
+
+def augmented_copies(ds: BopDataset, p: Pair, augment: AugmentConfig | None, seed: int) -> list[dict]:
+    """The augmented copies of pair `p`: {"key_a", "key_q", "prompt", "load_a", "load_q"} each, where
+    load_* makes the augmented RGB. Both views share one recolouring (it is the same object) and get
+    their own photometric jitter. Keys name the settings, so other settings never reuse an entry."""
+    if augment is None or augment.copies == 0:
+        return []
+    copies = []
+    for c in range(1, augment.copies + 1):
+        rng = np.random.default_rng((seed, p.pair_id, c))
+        degrees = draw_recolouring(p.prompt, augment.colour, rng)
+        tag = hashlib.sha1(repr((augment.colour, seed, p.pair_id, c, degrees)).encode()).hexdigest()[:10]
+        view_seeds = rng.integers(2 ** 31, size=2)
+
+        def load(scene, im, gt_idx, view_seed, degrees=degrees):
+            rgb = ds.rgb(scene, im)
+            if degrees is not None:
+                rgb = rotate_hue(rgb, degrees, ds.mask_visib(scene, im, gt_idx))
+            return photometric_jitter(rgb, augment.colour, np.random.default_rng(view_seed))
+
+        prompt = p.prompt
+        if degrees is not None:  # the words follow the target's own pixels in both views
+            pixels = np.concatenate([_target_pixels(ds, *v, rng) for v in ((p.scene_a, p.im_a, p.gt_idx_a),
+                                                                             (p.scene_q, p.im_q, p.gt_idx_q))])
+            prompt = recolour_prompt(p.prompt, degrees, pixels)
+        copies.append({
+            "key_a": f"{image_key((p.scene_a, p.im_a))}~{tag}a", "key_q": f"{image_key((p.scene_q, p.im_q))}~{tag}q",
+            "prompt": prompt,
+            "load_a": lambda a=(p.scene_a, p.im_a, p.gt_idx_a, view_seeds[0]), load=load: load(*a),
+            "load_q": lambda q=(p.scene_q, p.im_q, p.gt_idx_q, view_seeds[1]), load=load: load(*q)})
+    return copies
 
 
 def _mask_on_grid(mask: np.ndarray, size: int) -> torch.Tensor:
@@ -45,12 +87,15 @@ def _mask_on_grid(mask: np.ndarray, size: int) -> torch.Tensor:
 
 
 def prepare(ds: BopDataset, pairs: list[Pair], cache: FeatureCache, model, out_size: int,
-            progress: bool = True) -> list[dict]:
+            progress: bool = True, augment: AugmentConfig | None = None, seed: int = 0) -> list[dict]:
     """Fill the feature cache and compute per-pair targets. Returns one record per usable pair:
-    {"pair", "key_a", "key_q", "prompts", "mask_a", "mask_q", "uv_a", "uv_q"} (uv on the S x S grid)."""
+    {"pair", "copies", "mask_a", "mask_q", "uv_a", "uv_q"} (uv on the S x S grid); "copies" lists
+    {"key_a", "key_q", "prompts"} of the original (first) and of each augmented copy."""
     keys = sorted({(p.scene_a, p.im_a) for p in pairs} | {(p.scene_q, p.im_q) for p in pairs})
-    cache.fill_images(model.image_encoder, ((image_key(k), (lambda k=k: ds.rgb(*k))) for k in keys),
-                      progress=progress)
+    extra = {p.pair_id: augmented_copies(ds, p, augment, seed) for p in pairs}
+    images = [(image_key(k), (lambda k=k: ds.rgb(*k))) for k in keys]
+    images += [(c[f"key_{v}"], c[f"load_{v}"]) for cs in extra.values() for c in cs for v in "aq"]
+    cache.fill_images(model.image_encoder, images, progress=progress)
     records = []
     for p in tqdm(pairs, desc="GT matches", disable=not progress):
         key = hashlib.sha1(repr((p.scene_a, p.im_a, p.gt_idx_a, p.scene_q, p.im_q, p.gt_idx_q)).encode()).hexdigest()[:10]
@@ -63,29 +108,39 @@ def prepare(ds: BopDataset, pairs: list[Pair], cache: FeatureCache, model, out_s
             continue
         mask_a = ds.mask_visib(p.scene_a, p.im_a, p.gt_idx_a)
         mask_q = ds.mask_visib(p.scene_q, p.im_q, p.gt_idx_q)
+        meta = ds.objects.get(p.obj_id, {})
+        copies = [{"key_a": image_key((p.scene_a, p.im_a)), "key_q": image_key((p.scene_q, p.im_q)), "prompt": p.prompt},
+                  *extra[p.pair_id]]
         records.append({
-            "pair": p, "key_a": image_key((p.scene_a, p.im_a)), "key_q": image_key((p.scene_q, p.im_q)),
-            "prompts": prompt_variants(p, ds.objects.get(p.obj_id, {})),
+            "pair": p, "copies": [{"key_a": c["key_a"], "key_q": c["key_q"], "prompts": prompt_variants(c["prompt"], meta)}
+                                  for c in copies],
             "mask_a": _mask_on_grid(mask_a, out_size), "mask_q": _mask_on_grid(mask_q, out_size),
             "uv_a": pixels_to_grid(t["uv_a"].astype(np.float32), mask_a.shape, (out_size, out_size)),
             "uv_q": pixels_to_grid(t["uv_q"].astype(np.float32), mask_q.shape, (out_size, out_size)),
         })
-    cache.fill_texts(model.text_encoder, sorted({s for r in records for s in r["prompts"]}))
+    cache.fill_texts(model.text_encoder, sorted({s for r in records for c in r["copies"] for s in c["prompts"]}))
     return records
 
 
 class PairFeatureDataset(Dataset):
     """Serves training samples (unbatched dicts with the keys of `oryon.training.module`).
 
-    Each access samples `num_matches` GT matches (padded when fewer), one prompt variant
-    (synonym substitution) and, when `augment`, random flips per view.
+    Each access samples one copy of the pair (the original or an augmented one), `num_matches` GT
+    matches (padded when fewer), one prompt variant (synonym substitution) and, when `augment`,
+    random flips per view.
     """
 
     def __init__(self, records: list[dict], cache: FeatureCache, num_matches: int = 256,
-                 augment: AugmentConfig | None = AugmentConfig(), seed: int = 0):
+                 augment: AugmentConfig | None = AugmentConfig(), seed: int = 0, epochs: int = 1):
         self.records, self.cache, self.num_matches, self.augment = records, cache, num_matches, augment
-        self.seed = seed
+        self.seed, self.epochs = seed, epochs
         self.epoch = 0
+
+    @property
+    def cropping(self) -> bool:
+        """Whether this epoch trains on crops (all but the last `augment.full_epochs`)."""
+        a = self.augment
+        return a is not None and a.crop_tokens > 0 and self.epoch < self.epochs - a.full_epochs
 
     def __len__(self) -> int:
         return len(self.records)
@@ -99,10 +154,11 @@ class PairFeatureDataset(Dataset):
         match_q = np.zeros((self.num_matches, 2), np.float32)
         valid = np.zeros(self.num_matches, bool)
         match_a[: len(idx)], match_q[: len(idx)], valid[: len(idx)] = r["uv_a"][idx], r["uv_q"][idx], True
-        prompt = r["prompts"][0] if len(r["prompts"]) == 1 or rng.random() < 0.5 else \
-            r["prompts"][1 + rng.integers(len(r["prompts"]) - 1)]
+        copy = r["copies"][rng.integers(len(r["copies"]))]
+        prompts = copy["prompts"]
+        prompt = prompts[0] if len(prompts) == 1 or rng.random() < 0.5 else prompts[1 + rng.integers(len(prompts) - 1)]
         sample = {
-            "enc_a": self.cache.get_image(r["key_a"]), "enc_q": self.cache.get_image(r["key_q"]),
+            "enc_a": self.cache.get_image(copy["key_a"]), "enc_q": self.cache.get_image(copy["key_q"]),
             "text": self.cache.get_text(prompt),
             "mask_a": r["mask_a"], "mask_q": r["mask_q"],
             "match_a": torch.from_numpy(match_a), "match_q": torch.from_numpy(match_q),
@@ -111,4 +167,6 @@ class PairFeatureDataset(Dataset):
         if self.augment is not None:
             g = torch.Generator().manual_seed(int(rng.integers(2 ** 31)))
             sample = augment_sample(sample, self.augment, g)
+            if self.cropping:
+                sample = crop_around_target(sample, self.augment.crop_tokens, g)
         return sample

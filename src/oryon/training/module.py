@@ -18,8 +18,9 @@ match_valid         (B, M) bool                which of the M rows are real matc
 ==================  =========================  ==================================================
 
 Training always runs on cached encoder outputs (`oryon.training.cache`): the frozen encoders never
-run per step, so image-level augmentation (the paper's colour jitter) is not applied; flips act on
-the cached maps.
+run per step. Image-level augmentation (photometric jitter, recolouring the target with its prompt,
+`oryon.data.augment`) is therefore made once, as ``augment.copies`` extra encoded copies of each
+pair, and each step draws one copy; flips act on the cached maps.
 On CPUs with AMX / AVX512-BF16, ``Trainer(precision="bf16-mixed")`` runs fusion + decoder several
 times faster than fp32 (the losses are always computed in fp32).
 ``augment_sample`` applies the paper's augmentations to one UNBATCHED sample (same keys, no B).
@@ -27,12 +28,13 @@ times faster than fp32 (the losses are always computed in fp32).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import lightning as L
 import torch
 from torch import Tensor
 
+from oryon.data.augment import ColourAugmentConfig
 from oryon.settings import setting, validate_settings
 from oryon.model.encoders import EncodedImage
 from oryon.model.factory import config_to_dict, save_checkpoint
@@ -54,11 +56,19 @@ class OptimConfig:
 
 @dataclass
 class AugmentConfig:
-    """Each view is flipped independently (as in the authors' code; their colour jitter needs raw
-    images, which cached-feature training does not have)."""
+    """Each view is flipped independently, as in the authors' code. Their colour jitter needs raw
+    images: here `copies` augmented copies of each pair are encoded once (`colour` says how), and a
+    step draws the original or one of them. copies = 0: flips only."""
 
     hflip_prob: float = setting(0.5, ge=0.0, le=1.0)
     vflip_prob: float = setting(0.5, ge=0.0, le=1.0)
+    copies: int = setting(1, ge=0)
+    colour: ColourAugmentConfig = field(default_factory=ColourAugmentConfig)
+    # Train on crops of crop_tokens x crop_tokens encoder cells (a multiple of the fusion window)
+    # around the target, 4x less work per view at 12 of 24; the last `full_epochs` epochs see whole
+    # images, as inference does. 0 = never crop.
+    crop_tokens: int = setting(12, ge=0)
+    full_epochs: int = setting(1, ge=0)
 
     def __post_init__(self) -> None:
         validate_settings(self)
@@ -87,6 +97,43 @@ def flip_view(sample: dict, view: str, horizontal: bool, vertical: bool) -> dict
         uv[:, 1] = s_v - 1 - uv[:, 1]
     out[f"match_{view}"] = uv
     return out
+
+
+def crop_view(sample: dict, view: str, top: int, left: int, size: int) -> dict:
+    """Crop one view of an unbatched sample to `size` x `size` cells of its coarsest map from
+    (`top`, `left`); finer maps, the mask and the matches follow. A match stays valid only where it
+    lies in the crop (matches are (u, v) on the mask grid)."""
+    out = dict(sample)
+    enc = sample[f"enc_{view}"]
+    coarse = enc["visual"].shape[-1]
+    crop = lambda t: t[..., top * (t.shape[-2] // coarse): (top + size) * (t.shape[-2] // coarse),  # noqa: E731
+                        left * (t.shape[-1] // coarse): (left + size) * (t.shape[-1] // coarse)]
+    out[f"enc_{view}"] = {k: crop(v) for k, v in enc.items()}
+    mask = sample[f"mask_{view}"]
+    f = mask.shape[-1] // coarse
+    out[f"mask_{view}"] = crop(mask)
+    uv = sample[f"match_{view}"] - torch.tensor([left * f, top * f], dtype=sample[f"match_{view}"].dtype)
+    inside = ((uv >= -0.5) & (uv < size * f - 0.5)).all(-1)
+    out[f"match_{view}"] = uv
+    out["match_valid"] = sample["match_valid"] & inside
+    return out
+
+
+def crop_around_target(sample: dict, size: int, generator: torch.Generator | None = None) -> dict:
+    """Crop each view to `size` x `size` coarse cells at a random offset that keeps the centre of
+    the target's mask inside the crop's middle half (so the object and some context are seen)."""
+    for view in ("a", "q"):
+        coarse = sample[f"enc_{view}"]["visual"].shape[-1]
+        if size >= coarse:
+            continue
+        mask = sample[f"mask_{view}"][0]
+        f = mask.shape[-1] // coarse
+        ys, xs = torch.nonzero(mask > 0.5, as_tuple=True)
+        centre = (torch.stack([ys.float().mean(), xs.float().mean()]) / f) if len(ys) else torch.full((2,), coarse / 2)
+        jitter = (torch.rand(2, generator=generator) - 0.5) * (size / 2)
+        top, left = (centre + jitter - size / 2).round().long().clamp(0, coarse - size).tolist()
+        sample = crop_view(sample, view, top, left, size)
+    return sample
 
 
 def augment_sample(sample: dict, cfg: AugmentConfig = AugmentConfig(), generator: torch.Generator | None = None) -> dict:

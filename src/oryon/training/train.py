@@ -44,7 +44,8 @@ def _accelerator_problem(name: str) -> str | None:
 @dataclass
 class TrainConfig:
     """Paper recipe: 20 epochs, batch 32, Adam 1e-4 -> 1e-5 cosine, wd 5e-4, lambda_P = lambda_N = 0.5,
-    lambda_M = 1, flips (no colour jitter: training runs on cached encoder outputs). `limit` caps the number of training pairs."""
+    lambda_M = 1, flips, colour jitter (as encoded augmented copies: training runs on cached encoder
+    outputs, see `AugmentConfig`). `limit` caps the number of training pairs."""
 
     preset: str = setting("lite", choices=("lite", "paper"))
     epochs: int = setting(20, ge=1)
@@ -127,13 +128,15 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
                          weights=f"{cfg.preset} {weights} {Path(data_root).resolve()} {split}")
     t0 = time.perf_counter()
     records = rank_zero_first(
-        lambda is_zero: prepare(ds, pairs, cache, model, model.cfg.output_size, progress=progress and is_zero),
-        cache.root, json.dumps([cache.fingerprint, [p.pair_id for p in pairs]], sort_keys=True))
+        lambda is_zero: prepare(ds, pairs, cache, model, model.cfg.output_size, progress=progress and is_zero,
+                                augment=cfg.augment, seed=cfg.seed),
+        cache.root, json.dumps([cache.fingerprint, [p.pair_id for p in pairs], asdict(cfg.augment), cfg.seed],
+                               sort_keys=True))
     t_prepare = time.perf_counter() - t0
     if not records:
         raise OryonInputError("no training pair has GT matches")
 
-    dataset = PairFeatureDataset(records, cache, cfg.num_matches, cfg.augment, cfg.seed)
+    dataset = PairFeatureDataset(records, cache, cfg.num_matches, cfg.augment, cfg.seed, cfg.epochs)
     loader = torch.utils.data.DataLoader(dataset, batch_size=cfg.batch_size, shuffle=True,
                                          num_workers=cfg.num_workers, drop_last=len(dataset) > cfg.batch_size)
 

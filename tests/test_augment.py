@@ -1,0 +1,120 @@
+"""Training augmentation: recolouring a target with its prompt, photometric jitter, encoded copies, crops."""
+import numpy as np
+import pytest
+import torch
+
+from oryon.data.augment import (REFERENCE_RGB, ColourAugmentConfig, draw_recolouring, photometric_jitter,
+                                recolour_prompt, recolour_word, rotate_hue)
+from oryon.data.bop import BopDataset
+from oryon.data.descriptions import colour_name, dominant_colours
+from oryon.data.pairs import load_pairs, pairs_path
+from oryon.training.data import augmented_copies
+from oryon.training.module import AugmentConfig, crop_around_target, crop_view
+from test_model import tiny_config
+from test_training import synthetic_batch
+from tiny_data import make_dataset, make_models
+
+NO_JITTER = ColourAugmentConfig(recolour_prob=1.0, brightness=0.0, contrast=0.0, saturation=0.0, hue_deg=0.0)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("augment")
+    return make_dataset(root, make_models(root))
+
+
+def test_colour_words_follow_the_pixels():
+    # a word becomes what most of its pixels are called after the rotation
+    rng = np.random.default_rng(0)
+    pixels = rng.integers(0, 256, (3000, 3)).astype(np.uint8)
+    words = np.array([colour_name(p) for p in pixels])
+    for degrees in (60, 120, 180, 240, 300):
+        after = np.array([colour_name(p) for p in rotate_hue(pixels[:, None], degrees)[:, 0]])
+        for word in ("red", "yellow", "green", "blue", "purple", "white"):
+            names, counts = np.unique(after[words == word], return_counts=True)
+            assert recolour_prompt(f"small {word} box", degrees, pixels[words == word]) == \
+                f"small {names[np.argmax(counts)]} box"
+    for word in ("white", "grey", "black"):  # no hue, no change
+        assert {recolour_word(word, d) for d in range(0, 360, 30)} == {word}
+    assert all(recolour_word(w, 0) == w for w in REFERENCE_RGB)
+
+
+def test_recolour_prompt_rewrites_only_colour_words_and_consistently():
+    assert recolour_prompt("small red and white patterned mug", 120) == "small green and white patterned mug"
+    assert recolour_prompt("Blue can", 120) == "red can"
+    assert recolour_prompt("red and orange box", 120) == "green box"  # both become green: said once
+    assert recolour_prompt("large white teapot", 200) == "large white teapot"
+    rng = np.random.default_rng(0)
+    assert draw_recolouring("large white teapot", NO_JITTER, rng) is None  # nothing to rewrite
+    degrees = draw_recolouring("small red box", NO_JITTER, rng)
+    assert degrees is not None and recolour_prompt("small red box", degrees) != "small red box"
+    assert draw_recolouring("small red box", ColourAugmentConfig(recolour_prob=0.0), rng) is None
+
+
+def test_photometric_jitter_changes_the_image_not_its_size():
+    rgb = np.random.default_rng(1).integers(0, 256, (40, 50, 3)).astype(np.uint8)
+    out = photometric_jitter(rgb, ColourAugmentConfig(), np.random.default_rng(2))
+    assert out.shape == rgb.shape and out.dtype == np.uint8 and not np.array_equal(out, rgb)
+    still = ColourAugmentConfig(brightness=0.0, contrast=0.0, saturation=0.0, hue_deg=0.0)
+    assert np.abs(photometric_jitter(rgb, still, np.random.default_rng(2)).astype(int) - rgb).max() <= 1
+
+
+def test_augmented_copy_recolours_the_target_in_both_views_and_its_prompt(dataset):
+    ds = BopDataset(dataset, "train")
+    pair = load_pairs(pairs_path(dataset, "train"))[0]
+    aug = AugmentConfig(copies=2, colour=NO_JITTER)
+    copies = augmented_copies(ds, pair, aug, seed=0)
+    assert len(copies) == 2 and len({c["key_a"] for c in copies}) == 2
+    again = augmented_copies(ds, pair, aug, seed=0)  # deterministic: the same keys and prompts
+    assert [(c["key_a"], c["key_q"], c["prompt"]) for c in copies] == [(c["key_a"], c["key_q"], c["prompt"]) for c in again]
+    assert augmented_copies(ds, pair, AugmentConfig(copies=0), seed=0) == []
+    copy = copies[0]
+    assert copy["prompt"] != pair.prompt
+    new_words = set(copy["prompt"].split()) - set(pair.prompt.split())
+    for view, (scene, im, gt) in (("a", (pair.scene_a, pair.im_a, pair.gt_idx_a)),
+                                  ("q", (pair.scene_q, pair.im_q, pair.gt_idx_q))):
+        before, after = ds.rgb(scene, im), copy[f"load_{view}"]()
+        target = ds.mask_visib(scene, im, gt)
+        assert np.array_equal(after[~target], before[~target])  # the rest of the image is untouched
+        assert set(dominant_colours(after[target])) & new_words  # the pixels carry the prompt's new colour
+
+
+def test_crop_keeps_matches_on_their_features_and_drops_the_rest():
+    cfg = tiny_config()  # 4 x 4 coarse grid, 32 x 32 output
+    sample = {k: (v[0] if torch.is_tensor(v) else {n: t[0] for n, t in v.items()})
+              for k, v in synthetic_batch(cfg, 1, m=64).items()}
+    s = cfg.output_size
+    marks = torch.zeros(1, s, s)
+    uv = sample["match_q"].long()
+    marks[0, uv[:, 1], uv[:, 0]] = 1
+    sample["mask_q"] = marks
+    out = crop_view(sample, "q", top=1, left=2, size=2)
+    assert out["enc_q"]["visual"].shape[-2:] == (2, 2) and out["enc_q"]["guidance.2"].shape[-2:] == (8, 8)
+    assert out["mask_q"].shape[-2:] == (16, 16)
+    kept = out["match_valid"]
+    assert 0 < kept.sum() < sample["match_valid"].sum()
+    uv2 = out["match_q"][kept].round().long()
+    assert (out["mask_q"][0, uv2[:, 1], uv2[:, 0]] == 1).all()  # the same cells as before the crop
+    assert torch.equal(out["enc_q"]["visual"], sample["enc_q"]["visual"][:, 1:3, 2:4])
+    # around the target: the crop holds the mask's centre
+    blob = torch.zeros(1, s, s)
+    blob[0, 20:28, 2:8] = 1
+    sample["mask_a"] = blob
+    for seed in range(5):
+        cropped = crop_around_target(sample, 2, torch.Generator().manual_seed(seed))
+        assert cropped["mask_a"].sum() > 0 and cropped["enc_a"]["visual"].shape[-1] == 2
+
+
+def test_cropped_batches_train():
+    from oryon.model import create_model
+    from oryon.training.module import OryonLitModule
+
+    cfg = tiny_config()
+    module = OryonLitModule(create_model(cfg, load_encoders=False))
+    batch = synthetic_batch(cfg, 2)
+    samples = [crop_around_target({k: (v[i] if torch.is_tensor(v) else {n: t[i] for n, t in v.items()})
+                                   for k, v in batch.items()}, 2) for i in range(2)]
+    cropped = torch.utils.data.default_collate(samples)
+    losses = module.criterion(module(cropped), cropped)
+    assert cropped["mask_a"].shape[-1] == cfg.output_size // 2
+    assert torch.isfinite(losses["loss"]) and losses["loss"] > 0
