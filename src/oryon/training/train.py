@@ -3,7 +3,8 @@
 Resumable: Lightning's ``OUT/last.ckpt`` (written every ``checkpoint_seconds``, on Ctrl-C and when
 training ends) is picked up when the same command runs again; ``OUT/train_settings.json`` records the
 settings the weights are trained with, and a rerun with other ones is refused. The result
-is ``OUT/oryon-<preset>.safetensors`` (trainable weights + model config) and ``OUT/train_log.json``.
+is ``OUT/oryon-<preset>.safetensors`` (trainable weights + model config), one per epoch in
+``OUT/epochs/`` (to choose the epoch on validation data), and ``OUT/train_log.json``.
 Multi-GPU: Lightning's DDP (``--set devices=4``, or one process per GPU under torchrun / SLURM with
 ``--set strategy=ddp``); feature preparation, logging, checkpoints and the export run on rank zero only
 (`oryon.training.distributed`).
@@ -183,6 +184,14 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
             if isinstance(exception, KeyboardInterrupt):
                 trainer.save_checkpoint(resume)
 
+    class _ExportEpochs(L.Callback):
+        """OUT/epochs/oryon-<preset>-epoch<N>.safetensors after each epoch, to choose the epoch on a
+        validation split afterwards (`oryon evaluate --model PATH`)."""
+
+        def on_train_epoch_end(self, trainer, pl_module):
+            if trainer.is_global_zero:
+                pl_module.export(out / "epochs" / f"oryon-{cfg.preset}-epoch{trainer.current_epoch + 1}.safetensors")
+
     epoch_seed = _EpochSeed()
     resume = out / "last.ckpt"
     lit = OryonLitModule(model, cfg.loss, cfg.optim)
@@ -192,7 +201,7 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
         logger=L.pytorch.loggers.CSVLogger(out, name="logs"), log_every_n_steps=5,
         callbacks=[ModelCheckpoint(dirpath=out, save_last=True, save_top_k=0,
                                    train_time_interval=timedelta(seconds=cfg.checkpoint_seconds)),
-                   epoch_seed, _SaveOnInterrupt()],
+                   epoch_seed, _SaveOnInterrupt(), _ExportEpochs()],
         enable_progress_bar=progress, enable_model_summary=False,
     )
     t0 = time.perf_counter()
