@@ -13,7 +13,7 @@ from oryon.data.scenes import SceneSpec, SynthConfig, build_room, render_scene, 
 from oryon.data.view import View
 from oryon.errors import OryonInputError
 from oryon.geometry import invert_T, look_at, make_K, make_T
-from oryon.mask_refine import MaskRefineConfig, refine_mask, rgbd_segments
+from oryon.mask_refine import MaskRefineConfig, refine_mask, refine_pair, rgbd_segments
 from oryon.metrics import (mask_iou, mask_outcome, mask_outcome_table, pair_mask_outcomes,
                            summarize_mask_outcomes)
 
@@ -185,3 +185,34 @@ def test_mask_outcomes_on_the_rendered_scene(scene):
     assert summary["pairs"]["partial"] == {"count": 0, "AR": None}
     table_md = mask_outcome_table(summary)
     assert "| miss | 2 | 2 | 10.0 |" in table_md and "| partial | 1 | 0 | - |" in table_md
+
+
+def _blob_on(masks, probs_per_object) -> np.ndarray:
+    prob = np.full(masks[0].shape, 0.02, np.float32)
+    for m, p in zip(masks, probs_per_object):
+        prob[m] = p
+    return prob
+
+
+def test_joint_refinement_picks_the_object_the_other_view_also_shows(catalog_models, scene):
+    # anchor: mug, box, bottle; the network is surer of the box than of the mug (a miss on a neighbour).
+    # query: another scene with the mug and the plate, from the other side, the mug found there.
+    query = _touching_scene(catalog_models, [2, 1], elevation_deg=50.0, azimuth_deg=120.0, seed=3)
+    prob_a = _blob_on(scene.masks_visib, [0.45, 0.6, 0.1])
+    prob_q = _blob_on(query.masks_visib, [0.15, 0.8])
+    views = (_view(scene), _view(query))
+    mug_a, box_a, mug_q = scene.masks_visib[0], scene.masks_visib[1], query.masks_visib[1]
+    alone = refine_mask(prob_a, views[0], 0.5)
+    assert mask_iou(alone, box_a) > 0.8  # each view on its own: the anchor's mask lands on the box
+    joint_a, joint_q = refine_pair((prob_a, prob_q), views, 0.5)
+    assert mask_iou(joint_a, mug_a) > 0.8 and mask_iou(joint_a, box_a) < 0.05
+    assert mask_iou(joint_q, mug_q) > 0.8
+    # where both views agree on the object, joint gives what each view gives on its own
+    prob_a = _blob_on(scene.masks_visib, [0.8, 0.1, 0.1])
+    joint_a, _ = refine_pair((prob_a, prob_q), views, 0.5)
+    assert mask_iou(joint_a, refine_mask(prob_a, views[0], 0.5)) > 0.95
+
+
+def test_joint_refinement_runs_in_the_pipeline_settings():
+    cfg = apply_overrides(PipelineConfig(), ["mask_refine=joint", "mask_refinement.colour_weight=2"])
+    assert cfg.mask_refine == "joint" and cfg.mask_refinement.colour_weight == 2.0

@@ -8,6 +8,14 @@ whose edges break at depth jumps and at concave creases, where an object touches
 table), each segment is scored by the network's mean probability, and the object's segments are
 kept whole: those whose mean probability reaches `keep_threshold`, and the one that holds most of the
 network's own mask unless its mean probability is too low (`holder_threshold`) and others were kept.
+
+`mask_refine=joint` also uses the other view: the object is the same in both, its neighbours mostly
+are not. Each view's likeliest object segments are paired across the views and each pair is scored
+by both mean probabilities, the similarity of the segments' colour histograms and of their 3D sizes;
+the best pair is the object. A candidate is a segment together with the segments touching it whose
+mean probability is nearly as high (one object cut into several segments, e.g. a mug and its handle). When
+the network puts more probability on a neighbour than on the object in one view, the object's
+likeness to what it found in the other view can still pick the right segment.
 """
 from __future__ import annotations
 
@@ -22,7 +30,7 @@ from scipy.sparse.csgraph import connected_components
 from oryon.data.view import View
 from oryon.settings import setting, validate_settings
 
-MASK_REFINE_MODES = ("none", "depth")
+MASK_REFINE_MODES = ("none", "depth", "joint")
 NOT_SEGMENTED = -1
 
 
@@ -52,6 +60,11 @@ class MaskRefineConfig:
     border_px: pixels outside every object segment (plane, missing depth, structure, tiny segments) keep
         the network's mask within this distance (px at work resolution) of the kept segments, e.g. an object's base.
     seed: RANSAC sampling seed (the refinement is deterministic).
+    joint_candidates: (joint) the object segments of highest mean probability paired across views.
+    joint_min_prob: (joint) a segment with a lower mean probability is no candidate.
+    colour_weight, size_weight: (joint) exponents of the colour and size similarities in a pair's score.
+    touch_mm, join_ratio: (joint) a segment closer than touch_mm (3D) to a candidate segment, with a
+        mean probability at least join_ratio times the candidate's, is part of the same object.
     """
 
     work_width: int = setting(320, ge=16)
@@ -69,6 +82,12 @@ class MaskRefineConfig:
     max_segment_mm: float = setting(600.0, gt=0.0)
     border_px: int = setting(4, ge=0)
     seed: int = setting(0, ge=0)
+    joint_candidates: int = setting(6, ge=1)
+    joint_min_prob: float = setting(0.05, ge=0.0, le=1.0)
+    colour_weight: float = setting(1.0, ge=0.0)
+    size_weight: float = setting(1.0, ge=0.0)
+    touch_mm: float = setting(15.0, ge=0.0)
+    join_ratio: float = setting(0.75, ge=0.0, le=1.0)
 
     def __post_init__(self) -> None:
         validate_settings(self)
@@ -81,11 +100,13 @@ class Segments:
     labels: (h, w) int, segment id 0..n-1, NOT_SEGMENTED (-1) for the plane and missing depth.
     plane: (h, w) bool, the supporting plane's pixels (all False when none was found).
     structure: (n,) bool per segment, True when it is too large in 3D to be an object.
+    points: (h, w, 3) camera points in mm (0 where depth is missing).
     """
 
     labels: np.ndarray
     plane: np.ndarray
     structure: np.ndarray
+    points: np.ndarray | None = None
 
     @property
     def count(self) -> int:
@@ -212,7 +233,29 @@ def rgbd_segments(depth: np.ndarray, K: np.ndarray, cfg: MaskRefineConfig) -> Se
     lo = np.stack([ndimage.minimum(points[..., k], labels, ids) for k in range(3)], axis=-1).reshape(n_seg, 3)
     hi = np.stack([ndimage.maximum(points[..., k], labels, ids) for k in range(3)], axis=-1).reshape(n_seg, 3)
     structure = np.linalg.norm(hi - lo, axis=-1) > cfg.max_segment_mm
-    return Segments(labels, plane, structure)
+    return Segments(labels, plane, structure, points)
+
+
+def _segment_stats(prob: np.ndarray, segments: Segments, threshold: float, cfg: MaskRefineConfig):
+    """Per segment: mean probability (n,), object-like (n,) bool, thresholded-mask pixels (n,)."""
+    labels, n = segments.labels, segments.count
+    seg = labels >= 0
+    size = np.bincount(labels[seg], minlength=n)
+    mean = np.bincount(labels[seg], weights=prob[seg], minlength=n) / np.maximum(size, 1)
+    objects = ~segments.structure & (size >= cfg.min_segment_px)
+    raw_in = np.where(objects, np.bincount(labels[seg & (prob > threshold)], minlength=n), 0)
+    return mean, objects, raw_in
+
+
+def _with_border(keep: np.ndarray, raw: np.ndarray, segments: Segments, objects: np.ndarray,
+                 cfg: MaskRefineConfig) -> np.ndarray:
+    """The kept segments' pixels, plus the thresholded mask outside object segments near them."""
+    labels = segments.labels
+    seg = labels >= 0
+    kept = seg & keep[np.maximum(labels, 0)]
+    outside_objects = ~seg | ~objects[np.maximum(labels, 0)]
+    near = ndimage.binary_dilation(kept, iterations=cfg.border_px) if cfg.border_px > 0 else kept
+    return kept | (raw & outside_objects & near)
 
 
 def select_segments(prob: np.ndarray, segments: Segments, threshold: float, cfg: MaskRefineConfig) -> np.ndarray:
@@ -226,24 +269,121 @@ def select_segments(prob: np.ndarray, segments: Segments, threshold: float, cfg:
     unchanged when no object segment holds any of it (nothing to snap to).
     """
     raw = prob > threshold
-    labels, n = segments.labels, segments.count
-    if not raw.any() or n == 0:
+    if not raw.any() or segments.count == 0:
         return raw
-    seg = labels >= 0
-    size = np.bincount(labels[seg], minlength=n)
-    mean = np.bincount(labels[seg], weights=prob[seg], minlength=n) / np.maximum(size, 1)
-    objects = ~segments.structure & (size >= cfg.min_segment_px)
-    raw_in = np.where(objects, np.bincount(labels[seg & raw], minlength=n), 0)  # mask pixels per segment
+    mean, objects, raw_in = _segment_stats(prob, segments, threshold, cfg)
     if raw_in.max() == 0:
         return raw
     keep = objects & (mean >= cfg.keep_threshold)
     holder = int(np.argmax(raw_in))
     if mean[holder] >= cfg.holder_threshold or not keep.any():
         keep[holder] = True
-    kept = seg & keep[np.maximum(labels, 0)]
-    outside_objects = ~seg | ~objects[np.maximum(labels, 0)]
-    near = ndimage.binary_dilation(kept, iterations=cfg.border_px) if cfg.border_px > 0 else kept
-    return kept | (raw & outside_objects & near)
+    return _with_border(keep, raw, segments, objects, cfg)
+
+
+def colour_histogram(rgb: np.ndarray) -> np.ndarray:
+    """(15,) normalised colour histogram of (N, 3) uint8 pixels: 12 hue bins for coloured pixels,
+    dark / mid / bright for the rest (grey, white and black have no hue). Coarse, so that the
+    lighting of another scene moves few pixels to another bin."""
+    hsv = cv2.cvtColor(np.asarray(rgb, np.uint8).reshape(-1, 1, 3), cv2.COLOR_RGB2HSV_FULL)[:, 0].astype(np.int64)
+    coloured = (hsv[:, 1] >= 60) & (hsv[:, 2] >= 50)
+    bins = np.where(coloured, hsv[:, 0] * 12 // 256, 12 + np.minimum(hsv[:, 2] * 3 // 256, 2))
+    h = np.bincount(bins, minlength=15).astype(np.float64)
+    return h / max(h.sum(), 1.0)
+
+
+def principal_extents(points: np.ndarray) -> np.ndarray:
+    """(3,) spread of (N, 3) points along their principal axes (2 std, mm), largest first."""
+    if len(points) < 3:
+        return np.zeros(3)
+    return 2 * np.sqrt(np.maximum(np.linalg.eigvalsh(np.cov(points.T))[::-1], 0))
+
+
+def _touching(segments: Segments, seed: int, others: np.ndarray, touch_mm: float) -> np.ndarray:
+    """Which of `others` come within touch_mm (3D) of segment `seed` (on a subsample of points)."""
+    from scipy.spatial import cKDTree
+
+    labels, points = segments.labels, segments.points
+    tree = cKDTree(points[labels == seed][::3])
+    return np.array([bool(np.any(tree.query(points[labels == o][::3], k=1)[0] < touch_mm)) for o in others], bool)
+
+
+def candidate_objects(mean: np.ndarray, objects: np.ndarray, segments: Segments, cfg: MaskRefineConfig
+                      ) -> list[np.ndarray]:
+    """The likeliest objects of a view, as (n,) bool segment selections: each of the
+    cfg.joint_candidates object segments of highest mean probability, with the segments touching it
+    whose mean is at least cfg.join_ratio times its own."""
+    ids = np.flatnonzero(objects & (mean >= cfg.joint_min_prob))
+    ids = ids[np.argsort(-mean[ids], kind="stable")]
+    out = []
+    for seed in ids[: cfg.joint_candidates]:
+        keep = np.zeros(segments.count, bool)
+        keep[seed] = True
+        near = ids[(ids != seed) & (mean[ids] >= cfg.join_ratio * mean[seed])]
+        if len(near):
+            keep[near[_touching(segments, seed, near, cfg.touch_mm)]] = True
+        out.append(keep)
+    return out
+
+
+def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, np.ndarray],
+                 segments: tuple[Segments, Segments], threshold: float, cfg: MaskRefineConfig
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Object masks of both views at work resolution, choosing the object jointly.
+
+    probs, rgbs: (h, w) probabilities and (h, w, 3) uint8 images of each view; segments: theirs.
+    A view without candidates (no object segment with mean >= cfg.joint_min_prob) falls back to
+    `select_segments` in both views.
+    """
+    stats = [_segment_stats(p, s, threshold, cfg) for p, s in zip(probs, segments)]
+    cands = [candidate_objects(mean, objects, s, cfg) for (mean, objects, _), s in zip(stats, segments)]
+    if any(len(c) == 0 for c in cands):
+        return tuple(select_segments(p, s, threshold, cfg) for p, s in zip(probs, segments))
+    described = []
+    for prob, rgb, s, cs in zip(probs, rgbs, segments, cands):
+        pixels = [(s.labels >= 0) & keep[np.maximum(s.labels, 0)] for keep in cs]
+        described.append((np.array([prob[m].mean() for m in pixels]), np.array([colour_histogram(rgb[m]) for m in pixels]),
+                          np.array([max(principal_extents(s.points[m])[0], 1e-3) for m in pixels])))
+    (p_a, h_a, e_a), (p_q, h_q, e_q) = described
+    colour = np.sqrt(h_a[:, None] * h_q[None]).sum(-1)  # Bhattacharyya coefficient (ka, kq)
+    size = np.minimum(e_a[:, None], e_q[None]) / np.maximum(e_a[:, None], e_q[None])
+    score = p_a[:, None] * p_q[None] * colour ** cfg.colour_weight * size ** cfg.size_weight
+    ia, iq = np.unravel_index(int(np.argmax(score)), score.shape)
+    return tuple(_with_border(c[i], prob > threshold, s, objects, cfg)
+                 for (_, objects, _), c, i, prob, s in zip(stats, cands, (ia, iq), probs, segments))
+
+
+def _work_resolution(prob: np.ndarray, view: View, cfg: MaskRefineConfig):
+    """The view's depth, intrinsics, image and `prob` at cfg.work_width: (depth, K, rgb, prob)."""
+    H, W = view.depth.shape
+    w = min(cfg.work_width, W)
+    h = max(1, round(H * w / W))
+    scale = np.diag([w / W, h / H, 1.0])
+    K = scale @ view.K
+    K[0, 2], K[1, 2] = (view.K[0, 2] + 0.5) * w / W - 0.5, (view.K[1, 2] + 0.5) * h / H - 0.5  # pixel centres
+    depth = cv2.resize(view.depth.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
+    rgb = cv2.resize(view.rgb, (w, h), interpolation=cv2.INTER_AREA)
+    return depth, K, rgb, cv2.resize(prob.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+def _full_size(mask: np.ndarray, view: View) -> np.ndarray:
+    H, W = view.depth.shape
+    if mask.shape == (H, W):
+        return mask
+    return cv2.resize(mask.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR) >= 0.5
+
+
+def refine_pair(probs: tuple[np.ndarray, np.ndarray], views: tuple[View, View], threshold: float,
+                cfg: MaskRefineConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Jointly refined (H, W) bool masks of anchor and query (`mask_refine=joint`, see the module doc).
+
+    probs: (h, w) object probabilities of each view at any resolution covering the whole image.
+    """
+    cfg = cfg or MaskRefineConfig()
+    work = [_work_resolution(p, v, cfg) for p, v in zip(probs, views)]
+    segments = tuple(rgbd_segments(depth, K, cfg) for depth, K, _, _ in work)
+    masks = select_joint((work[0][3], work[1][3]), (work[0][2], work[1][2]), segments, threshold, cfg)
+    return _full_size(masks[0], views[0]), _full_size(masks[1], views[1])
 
 
 def refine_mask(prob: np.ndarray, view: View, threshold: float, cfg: MaskRefineConfig | None = None) -> np.ndarray:
@@ -257,15 +397,5 @@ def refine_mask(prob: np.ndarray, view: View, threshold: float, cfg: MaskRefineC
         (H, W) bool mask at the view's size.
     """
     cfg = cfg or MaskRefineConfig()
-    H, W = view.depth.shape
-    w = min(cfg.work_width, W)
-    h = max(1, round(H * w / W))
-    scale = np.diag([w / W, h / H, 1.0])
-    K = scale @ view.K
-    K[0, 2], K[1, 2] = (view.K[0, 2] + 0.5) * w / W - 0.5, (view.K[1, 2] + 0.5) * h / H - 0.5  # pixel centres
-    depth = cv2.resize(view.depth.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
-    prob_work = cv2.resize(prob.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
-    mask = select_segments(prob_work, rgbd_segments(depth, K, cfg), threshold, cfg)
-    if (h, w) == (H, W):
-        return mask
-    return cv2.resize(mask.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR) >= 0.5
+    depth, K, _, prob_work = _work_resolution(prob, view, cfg)
+    return _full_size(select_segments(prob_work, rgbd_segments(depth, K, cfg), threshold, cfg), view)

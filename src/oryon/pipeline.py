@@ -25,7 +25,7 @@ from oryon.data.view import View, depth_unit_hint
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject, subsample
 from oryon.io import write_json_atomic
-from oryon.mask_refine import refine_mask
+from oryon.mask_refine import refine_mask, refine_pair
 from oryon.matching import Matches, lift_matches, match_features, match_points
 from oryon.registration import DepthEvidence, RegistrationResult, for_spacing, register
 
@@ -188,18 +188,26 @@ class OryonPipeline:
 
     def predict_masks(self, anchor: View, query: View, prompt: str) -> tuple[np.ndarray, np.ndarray]:
         """Predicted (H, W) bool object masks in both images (the `predicted` prior for any method)."""
-        prob_a, prob_q = self.predict_probabilities(anchor, query, prompt)
-        return self.image_mask(prob_a, anchor), self.image_mask(prob_q, query)
+        return self.pair_masks(*self.predict_probabilities(anchor, query, prompt), anchor, query)
 
     def predict_probabilities(self, anchor: View, query: View, prompt: str) -> tuple[np.ndarray, np.ndarray]:
         """The network's object probabilities in 0..1, (h, w) float32 on its output grid, in both images."""
         net, _ = self._network(anchor, query, prompt)
         return net["prob_a"], net["prob_q"]
 
+    def pair_masks(self, prob_a: np.ndarray, prob_q: np.ndarray, anchor: View, query: View
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """(H, W) bool object masks of both views from the network's (h, w) probabilities, as
+        cfg.mask_refine says: each view on its own (none, depth) or both together (joint)."""
+        if self.cfg.mask_refine == "joint":
+            return refine_pair((prob_a, prob_q), (anchor, query), self.cfg.mask_threshold, self.cfg.mask_refinement)
+        return self.image_mask(prob_a, anchor), self.image_mask(prob_q, query)
+
     def image_mask(self, prob: np.ndarray, view: View) -> np.ndarray:
-        """(H, W) bool object mask of a view from the network's (h, w) probabilities: thresholded at
-        cfg.mask_threshold, then refined when cfg.mask_refine says so."""
-        if self.cfg.mask_refine == "depth":
+        """(H, W) bool object mask of one view from the network's (h, w) probabilities: thresholded at
+        cfg.mask_threshold, then refined when cfg.mask_refine says so (joint refines like depth here:
+        it needs both views, see `pair_masks`)."""
+        if self.cfg.mask_refine in ("depth", "joint"):
             return refine_mask(prob, view, self.cfg.mask_threshold, self.cfg.mask_refinement)
         H, W = view.size
         return cv2.resize(prob, (W, H), interpolation=cv2.INTER_LINEAR) > self.cfg.mask_threshold
@@ -221,7 +229,7 @@ class OryonPipeline:
             net, timings["network"] = self._network(anchor, query, prompt)
         if masks is None:
             t0 = time.perf_counter()
-            mask_a, mask_q = self.image_mask(net["prob_a"], anchor), self.image_mask(net["prob_q"], query)
+            mask_a, mask_q = self.pair_masks(net["prob_a"], net["prob_q"], anchor, query)
             if self.cfg.mask_refine != "none":
                 timings["mask_refine"] = time.perf_counter() - t0
         else:
