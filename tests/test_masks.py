@@ -46,7 +46,7 @@ def _touching_scene(models_dir, ids, elevation_deg, azimuth_deg, seed=0):
 
 @pytest.fixture(scope="module")
 def scene(catalog_models):
-    # mug (1), medicine box (3), bottle (4) side by side, touching, seen from the front and above
+    # mug (1), wine bottle (3), medicine box (4) side by side, touching, seen from the front and above
     return _touching_scene(catalog_models, [1, 3, 4], elevation_deg=35.0, azimuth_deg=-90.0)
 
 
@@ -195,20 +195,21 @@ def _blob_on(masks, probs_per_object) -> np.ndarray:
 
 
 def test_joint_refinement_picks_the_object_the_other_view_also_shows(catalog_models, scene):
-    # anchor: mug, box, bottle; the network is surer of the box than of the mug (a miss on a neighbour).
-    # query: another scene with the mug and the plate, from the other side, the mug found there.
-    query = _touching_scene(catalog_models, [2, 1], elevation_deg=50.0, azimuth_deg=120.0, seed=3)
-    prob_a = _blob_on(scene.masks_visib, [0.45, 0.6, 0.1])
-    prob_q = _blob_on(query.masks_visib, [0.15, 0.8])
-    views = (_view(scene), _view(query))
-    mug_a, box_a, mug_q = scene.masks_visib[0], scene.masks_visib[1], query.masks_visib[1]
-    alone = refine_mask(prob_a, views[0], 0.5)
-    assert mask_iou(alone, box_a) > 0.8  # each view on its own: the anchor's mask lands on the box
-    joint_a, joint_q = refine_pair((prob_a, prob_q), views, 0.5)
-    assert mask_iou(joint_a, mug_a) > 0.8 and mask_iou(joint_a, box_a) < 0.05
-    assert mask_iou(joint_q, mug_q) > 0.8
+    # anchor: mug, wine bottle, box touching; the prompt names the bottle, but the network is surer of
+    # the white mug beside it (a miss on a neighbour). Query: another scene, the bottle beside the
+    # plate, seen from the other side, where the network finds the bottle.
+    mug_a, bottle_a = scene.masks_visib[0], scene.masks_visib[1]
+    prob_a = _blob_on(scene.masks_visib, [0.6, 0.45, 0.1])
+    for seed in (0, 1, 2):  # in other rooms and light
+        query = _touching_scene(catalog_models, [3, 2], elevation_deg=50.0, azimuth_deg=120.0, seed=seed)
+        prob_q = _blob_on(query.masks_visib, [0.8, 0.15])
+        views = (_view(scene), _view(query))
+        assert mask_iou(refine_mask(prob_a, views[0], 0.5), mug_a) > 0.8  # on its own: the anchor's mask is the mug
+        joint_a, joint_q = refine_pair((prob_a, prob_q), views, 0.5)
+        assert mask_iou(joint_a, bottle_a) > 0.8 and mask_iou(joint_a, mug_a) < 0.05
+        assert mask_iou(joint_q, query.masks_visib[0]) > 0.8
     # where both views agree on the object, joint gives what each view gives on its own
-    prob_a = _blob_on(scene.masks_visib, [0.8, 0.1, 0.1])
+    prob_a = _blob_on(scene.masks_visib, [0.1, 0.8, 0.1])
     joint_a, _ = refine_pair((prob_a, prob_q), views, 0.5)
     assert mask_iou(joint_a, refine_mask(prob_a, views[0], 0.5)) > 0.95
 

@@ -12,8 +12,9 @@ network's own mask unless its mean probability is too low (`holder_threshold`) a
 `mask_refine=joint` also uses the other view: the object is the same in both, its neighbours mostly
 are not. Each view's likeliest object segments are paired across the views and each pair is scored
 by both mean probabilities, the similarity of the segments' colour histograms and of their 3D sizes;
-the best pair is the object. A candidate is a segment together with the segments touching it whose
-mean probability is nearly as high (one object cut into several segments, e.g. a mug and its handle). When
+the best pair is the object. The hypotheses of a view are its likeliest segments, each with the
+touching segments of nearly as high probability (one object cut into several segments, e.g. a mug
+and its handle), and the objects that `depth` would keep (its segments clustered in 3D). When
 the network puts more probability on a neighbour than on the object in one view, the object's
 likeness to what it found in the other view can still pick the right segment.
 """
@@ -63,8 +64,13 @@ class MaskRefineConfig:
     joint_candidates: (joint) the object segments of highest mean probability paired across views.
     joint_min_prob: (joint) a segment with a lower mean probability is no candidate.
     colour_weight, size_weight: (joint) exponents of the colour and size similarities in a pair's score.
-    touch_mm, join_ratio: (joint) a segment closer than touch_mm (3D) to a candidate segment, with a
-        mean probability at least join_ratio times the candidate's, is part of the same object.
+    touch_mm, join_ratio: (joint) segments touch where their pixels lie within 2 px and touch_mm (3D);
+        a candidate is a segment with the segments connected to it through touching ones whose mean
+        probability is at least join_ratio times its own.
+    cluster_mm: (joint) the segments `depth` keeps form objects (hypotheses) by single-link clustering
+        at this 3D distance (composite objects: a bowl with fruit).
+    cover_weight: (joint) exponent of the share of the network's probability mass a hypothesis covers,
+        so that a part (one fruit) does not win over its whole object on colour alone.
     """
 
     work_width: int = setting(320, ge=16)
@@ -85,9 +91,11 @@ class MaskRefineConfig:
     joint_candidates: int = setting(6, ge=1)
     joint_min_prob: float = setting(0.05, ge=0.0, le=1.0)
     colour_weight: float = setting(1.0, ge=0.0)
-    size_weight: float = setting(1.0, ge=0.0)
-    touch_mm: float = setting(15.0, ge=0.0)
+    size_weight: float = setting(0.0, ge=0.0)
+    touch_mm: float = setting(10.0, ge=0.0)
     join_ratio: float = setting(0.75, ge=0.0, le=1.0)
+    cluster_mm: float = setting(80.0, ge=0.0)
+    cover_weight: float = setting(0.5, ge=0.0)
 
     def __post_init__(self) -> None:
         validate_settings(self)
@@ -258,6 +266,22 @@ def _with_border(keep: np.ndarray, raw: np.ndarray, segments: Segments, objects:
     return kept | (raw & outside_objects & near)
 
 
+def _depth_keep(prob: np.ndarray, segments: Segments, threshold: float, cfg: MaskRefineConfig,
+                stats=None) -> np.ndarray | None:
+    """(n,) bool: the segments `select_segments` keeps; None when no object segment holds any of the
+    thresholded mask (nothing to snap to)."""
+    if segments.count == 0 or not (prob > threshold).any():
+        return None
+    mean, objects, raw_in = stats or _segment_stats(prob, segments, threshold, cfg)
+    if raw_in.max() == 0:
+        return None
+    keep = objects & (mean >= cfg.keep_threshold)
+    holder = int(np.argmax(raw_in))
+    if mean[holder] >= cfg.holder_threshold or not keep.any():
+        keep[holder] = True
+    return keep
+
+
 def select_segments(prob: np.ndarray, segments: Segments, threshold: float, cfg: MaskRefineConfig) -> np.ndarray:
     """Object mask at work resolution from the segments and the network's (h, w) probability map.
 
@@ -268,17 +292,11 @@ def select_segments(prob: np.ndarray, segments: Segments, threshold: float, cfg:
     thresholded mask survives within cfg.border_px of the kept ones. Returns the thresholded mask
     unchanged when no object segment holds any of it (nothing to snap to).
     """
-    raw = prob > threshold
-    if not raw.any() or segments.count == 0:
-        return raw
-    mean, objects, raw_in = _segment_stats(prob, segments, threshold, cfg)
-    if raw_in.max() == 0:
-        return raw
-    keep = objects & (mean >= cfg.keep_threshold)
-    holder = int(np.argmax(raw_in))
-    if mean[holder] >= cfg.holder_threshold or not keep.any():
-        keep[holder] = True
-    return _with_border(keep, raw, segments, objects, cfg)
+    stats = _segment_stats(prob, segments, threshold, cfg) if segments.count else None
+    keep = _depth_keep(prob, segments, threshold, cfg, stats)
+    if keep is None:
+        return prob > threshold
+    return _with_border(keep, prob > threshold, segments, stats[1], cfg)
 
 
 def colour_histogram(rgb: np.ndarray) -> np.ndarray:
@@ -299,31 +317,60 @@ def principal_extents(points: np.ndarray) -> np.ndarray:
     return 2 * np.sqrt(np.maximum(np.linalg.eigvalsh(np.cov(points.T))[::-1], 0))
 
 
-def _touching(segments: Segments, seed: int, others: np.ndarray, touch_mm: float) -> np.ndarray:
-    """Which of `others` come within touch_mm (3D) of segment `seed` (on a subsample of points)."""
+def segment_adjacency(segments: Segments, touch_mm: float, gap_px: int = 2):
+    """(n, n) sparse graph of segments that touch: pixels up to gap_px apart on the image grid, of
+    two segments, whose 3D points are closer than touch_mm (a crease, not a depth jump)."""
+    labels, points = segments.labels, segments.points
+    rows, cols = [], []
+    for dv, du in [(0, k) for k in range(1, gap_px + 1)] + [(k, 0) for k in range(1, gap_px + 1)]:
+        h, w = labels.shape
+        a, b = labels[: h - dv, : w - du], labels[dv:, du:]
+        close = np.linalg.norm(points[: h - dv, : w - du] - points[dv:, du:], axis=-1) < touch_mm
+        m = (a >= 0) & (b >= 0) & (a != b) & close
+        rows += [a[m], b[m]]
+        cols += [b[m], a[m]]
+    r, c = (np.concatenate(x) if x else np.zeros(0, np.int64) for x in (rows, cols))
+    return coo_matrix((np.ones(len(r), np.int8), (r, c)), shape=(segments.count, segments.count)).tocsr()
+
+
+def _clusters(segments: Segments, members: np.ndarray, radius: float) -> list[np.ndarray]:
+    """The members ((n,) bool) grouped into objects by single-link clustering: chains of segments
+    less than `radius` (mm, 3D) apart. Returns one (n,) bool selection per group."""
     from scipy.spatial import cKDTree
 
-    labels, points = segments.labels, segments.points
-    tree = cKDTree(points[labels == seed][::3])
-    return np.array([bool(np.any(tree.query(points[labels == o][::3], k=1)[0] < touch_mm)) for o in others], bool)
+    ids = np.flatnonzero(members)
+    pts = [segments.points[segments.labels == k] for k in ids]
+    pts = [p[:: max(1, len(p) // 500)] for p in pts]
+    trees = [cKDTree(p) for p in pts]
+    linked = np.eye(len(ids), dtype=bool)
+    for a in range(len(ids)):
+        for b in range(a + 1, len(ids)):
+            linked[a, b] = linked[b, a] = bool(np.any(trees[a].query(pts[b], k=1, distance_upper_bound=radius)[0] < radius))
+    n, comp = connected_components(coo_matrix(linked), directed=False)
+    out = []
+    for c in range(n):
+        sel = np.zeros(len(members), bool)
+        sel[ids[comp == c]] = True
+        out.append(sel)
+    return out
 
 
-def candidate_objects(mean: np.ndarray, objects: np.ndarray, segments: Segments, cfg: MaskRefineConfig
-                      ) -> list[np.ndarray]:
+def _component(graph, members: np.ndarray, seed: int) -> np.ndarray:
+    """(n,) bool: the segments among `members` ((n,) bool, holding `seed`) connected to `seed` through members."""
+    ids = np.flatnonzero(members)
+    _, comp = connected_components(graph[ids][:, ids], directed=False)
+    out = np.zeros(len(members), bool)
+    out[ids[comp == comp[np.searchsorted(ids, seed)]]] = True
+    return out
+
+
+def candidate_objects(mean: np.ndarray, objects: np.ndarray, graph, cfg: MaskRefineConfig) -> list[np.ndarray]:
     """The likeliest objects of a view, as (n,) bool segment selections: each of the
-    cfg.joint_candidates object segments of highest mean probability, with the segments touching it
-    whose mean is at least cfg.join_ratio times its own."""
+    cfg.joint_candidates object segments of highest mean probability, with the segments connected to
+    it through touching segments whose means are at least cfg.join_ratio times its own."""
     ids = np.flatnonzero(objects & (mean >= cfg.joint_min_prob))
     ids = ids[np.argsort(-mean[ids], kind="stable")]
-    out = []
-    for seed in ids[: cfg.joint_candidates]:
-        keep = np.zeros(segments.count, bool)
-        keep[seed] = True
-        near = ids[(ids != seed) & (mean[ids] >= cfg.join_ratio * mean[seed])]
-        if len(near):
-            keep[near[_touching(segments, seed, near, cfg.touch_mm)]] = True
-        out.append(keep)
-    return out
+    return [_component(graph, objects & (mean >= cfg.join_ratio * mean[seed]), seed) for seed in ids[: cfg.joint_candidates]]
 
 
 def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, np.ndarray],
@@ -332,25 +379,40 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     """Object masks of both views at work resolution, choosing the object jointly.
 
     probs, rgbs: (h, w) probabilities and (h, w, 3) uint8 images of each view; segments: theirs.
-    A view without candidates (no object segment with mean >= cfg.joint_min_prob) falls back to
-    `select_segments` in both views.
+    The hypotheses of a view are its `candidate_objects` and the objects `select_segments` would keep
+    (its segments clustered at cfg.cluster_mm). A pair of hypotheses scores
+    p_a p_q colour^colour_weight size^size_weight (cover_a cover_q)^cover_weight, with p the mean
+    probability, colour the Bhattacharyya coefficient of the colour histograms, size the ratio of the
+    largest 3D extents and cover the share of the view's probability mass (over pixels of probability
+    >= cfg.joint_min_prob) inside the hypothesis.
+    A view without hypotheses falls back to `select_segments` in both views.
     """
     stats = [_segment_stats(p, s, threshold, cfg) for p, s in zip(probs, segments)]
-    cands = [candidate_objects(mean, objects, s, cfg) for (mean, objects, _), s in zip(stats, segments)]
-    if any(len(c) == 0 for c in cands):
+    hyps = []
+    for (mean, objects, _), prob, s in zip(stats, probs, segments):
+        h = candidate_objects(mean, objects, segment_adjacency(s, cfg.touch_mm), cfg)
+        confident = _depth_keep(prob, s, threshold, cfg, (mean, objects, _))
+        if confident is not None:
+            h += _clusters(s, confident, cfg.cluster_mm)
+        hyps.append(h)
+    if any(len(h) == 0 for h in hyps):
         return tuple(select_segments(p, s, threshold, cfg) for p, s in zip(probs, segments))
     described = []
-    for prob, rgb, s, cs in zip(probs, rgbs, segments, cands):
-        pixels = [(s.labels >= 0) & keep[np.maximum(s.labels, 0)] for keep in cs]
-        described.append((np.array([prob[m].mean() for m in pixels]), np.array([colour_histogram(rgb[m]) for m in pixels]),
-                          np.array([max(principal_extents(s.points[m])[0], 1e-3) for m in pixels])))
-    (p_a, h_a, e_a), (p_q, h_q, e_q) = described
+    for prob, rgb, s, hs in zip(probs, rgbs, segments, hyps):
+        pixels = [(s.labels >= 0) & keep[np.maximum(s.labels, 0)] for keep in hs]
+        mass = max(float(prob[prob >= cfg.joint_min_prob].sum()), 1e-6)
+        described.append((np.array([prob[m].mean() for m in pixels]),
+                          np.array([colour_histogram(rgb[m]) for m in pixels]),
+                          np.array([max(principal_extents(s.points[m])[0], 1e-3) for m in pixels]),
+                          np.array([max(float(prob[m].sum()) / mass, 0.01) for m in pixels])))
+    (p_a, h_a, e_a, c_a), (p_q, h_q, e_q, c_q) = described
     colour = np.sqrt(h_a[:, None] * h_q[None]).sum(-1)  # Bhattacharyya coefficient (ka, kq)
     size = np.minimum(e_a[:, None], e_q[None]) / np.maximum(e_a[:, None], e_q[None])
-    score = p_a[:, None] * p_q[None] * colour ** cfg.colour_weight * size ** cfg.size_weight
+    score = (p_a[:, None] * p_q[None] * colour ** cfg.colour_weight * size ** cfg.size_weight
+             * (c_a[:, None] * c_q[None]) ** cfg.cover_weight)
     ia, iq = np.unravel_index(int(np.argmax(score)), score.shape)
-    return tuple(_with_border(c[i], prob > threshold, s, objects, cfg)
-                 for (_, objects, _), c, i, prob, s in zip(stats, cands, (ia, iq), probs, segments))
+    return tuple(_with_border(h[i], prob > threshold, s, st[1], cfg)
+                 for st, h, i, prob, s in zip(stats, hyps, (ia, iq), probs, segments))
 
 
 def _work_resolution(prob: np.ndarray, view: View, cfg: MaskRefineConfig):

@@ -33,6 +33,12 @@ def prompt_variant(meta: dict, variant: str = "full") -> str:
     return meta.get("description") or name.lower()
 
 
+def pair_prompt(pair_prompt_text: str, meta: dict, variant: str = "full") -> str:
+    """A pair's prompt in an ablation variant: "full" is the pair's own text, the others come from
+    its object's metadata (`prompt_variant`)."""
+    return pair_prompt_text if variant == "full" else prompt_variant(meta, variant)
+
+
 def substitute_synonym(prompt: str, meta: dict, rng: np.random.Generator, p: float = 0.5) -> str:
     """Training augmentation: with probability p replace the object's name in `prompt` by a random synonym."""
     synonyms = [s for s in meta.get("synonyms", []) if s]

@@ -120,7 +120,7 @@ class _Worker:
 
     def __call__(self, pair) -> dict:
         from oryon.data.pairs import gt_correspondences
-        from oryon.data.prompts import prompt_variant
+        from oryon.data.prompts import pair_prompt
         from oryon.metrics import camera_distance, mask_outcome, pair_ious, pair_mask_outcomes, score_relative_pose
         from oryon.pipeline import PoseResult, solve_pose
 
@@ -129,7 +129,7 @@ class _Worker:
         view_a, view_q = ds.view(pair.scene_a, pair.im_a), ds.view(pair.scene_q, pair.im_q)
         gt_a = ds.mask_visib(pair.scene_a, pair.im_a, pair.gt_idx_a)
         gt_q = ds.mask_visib(pair.scene_q, pair.im_q, pair.gt_idx_q)
-        prompt = pair.prompt if cfg.prompt == "full" else prompt_variant(ds.objects.get(pair.obj_id, {}), cfg.prompt)
+        prompt = pair_prompt(pair.prompt, ds.objects.get(pair.obj_id, {}), cfg.prompt)
         timings = {"load": time.perf_counter() - t_start}
 
         if cfg.method == "oryon":

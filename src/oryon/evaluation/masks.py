@@ -1,0 +1,80 @@
+"""Mask-only evaluation: the network's masks of a pair list, scored without registering a pose.
+
+The network runs once per pair (its probabilities can be cached in an .npz); any number of mask
+settings (`mask_refine` none / depth / joint and their `mask_refinement.*` values) are then scored
+on them: mIoU over all views and the mask outcome counts (hit / partial / miss / empty, and where a
+miss lay). Much cheaper than `oryon evaluate`, which also matches and registers every pair; used to
+choose settings on a validation split (`scripts/tune_mask_refine.py`) and to compare checkpoints and
+prompt variants (`scripts/eval_masks.py`).
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from oryon.config import PipelineConfig, apply_overrides
+from oryon.data.bop import BopDataset
+from oryon.data.pairs import Pair
+from oryon.data.prompts import pair_prompt
+from oryon.evaluation.runner import other_visible_masks
+from oryon.metrics import MASK_OUTCOMES, mask_iou, mask_outcome
+
+HEADER = ["setting", "mIoU", *MASK_OUTCOMES, "miss on other object", "miss on background", "s/pair"]
+
+
+def network_probabilities(pipe, ds: BopDataset, pairs: list[Pair], variant: str = "full",
+                          cache: str | Path | None = None) -> list[np.ndarray]:
+    """[prob_a, prob_q] of every pair, flattened (2 * len(pairs) arrays of (h, w)); cached in `cache`."""
+    if cache is not None and Path(cache).is_file():
+        with np.load(cache) as f:
+            probs = [f[f"p{i}"] for i in range(len(f.files))]
+        if len(probs) == 2 * len(pairs):
+            return probs
+    probs = []
+    for p in pairs:
+        prob_a, prob_q = pipe.predict_probabilities(ds.view(p.scene_a, p.im_a), ds.view(p.scene_q, p.im_q),
+                                                    pair_prompt(p.prompt, ds.objects.get(p.obj_id, {}), variant))
+        probs += [prob_a, prob_q]
+    if cache is not None:
+        from oryon.io import atomic_write
+
+        atomic_write(cache, lambda tmp: np.savez_compressed(tmp, **{f"p{i}": pr for i, pr in enumerate(probs)}))
+    return probs
+
+
+def ground_truth(ds: BopDataset, pairs: list[Pair]) -> list[tuple]:
+    """(view, visible GT mask, other objects' visible masks) of every anchor and query, flattened."""
+    out = []
+    for p in pairs:
+        for s, i, g in ((p.scene_a, p.im_a, p.gt_idx_a), (p.scene_q, p.im_q, p.gt_idx_q)):
+            out.append((ds.view(s, i), ds.mask_visib(s, i, g), other_visible_masks(ds, s, i, g)))
+    return out
+
+
+def score_masks(pipe, probs: list[np.ndarray], truth: list[tuple], overrides: list[str]) -> dict:
+    """mIoU (%), outcome counts and seconds per pair of the masks made with `overrides` (`--set`
+    strings on a default PipelineConfig) from the network's `probs` (see `network_probabilities`)."""
+    pipe.cfg = apply_overrides(PipelineConfig(), overrides)
+    t0 = time.perf_counter()
+    masks = [m for i in range(0, len(truth), 2)  # anchor and query of a pair together (joint needs both)
+             for m in pipe.pair_masks(probs[i], probs[i + 1], truth[i][0], truth[i + 1][0])]
+    seconds = (time.perf_counter() - t0) / max(len(truth) // 2, 1)
+    outcomes = [mask_outcome(m, gt, others) for m, (_, gt, others) in zip(masks, truth)]
+    row = {"setting": " ".join(overrides) or "default",
+           "mIoU": 100 * float(np.mean([mask_iou(m, gt) for m, (_, gt, _) in zip(masks, truth)]))}
+    row.update({name: sum(o["outcome"] == name for o in outcomes) for name in MASK_OUTCOMES})
+    for place in ("other object", "background"):
+        row[f"miss on {place}"] = sum(o["outcome"] == "miss" and o["on"] == place for o in outcomes)
+    row["s/pair"] = seconds
+    return row
+
+
+def markdown_row(row: dict) -> str:
+    cells = [row["setting"], f"{row['mIoU']:.1f}", *(str(row[k]) for k in HEADER[2:-1]), f"{row['s/pair']:.3f}"]
+    return "| " + " | ".join(cells) + " |"
+
+
+def markdown_header() -> str:
+    return "| " + " | ".join(HEADER) + " |\n|" + " --: |" * len(HEADER)
