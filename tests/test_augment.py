@@ -100,9 +100,15 @@ def test_crop_keeps_matches_on_their_features_and_drops_the_rest():
     blob = torch.zeros(1, s, s)
     blob[0, 20:28, 2:8] = 1
     sample["mask_a"] = blob
-    for seed in range(5):
-        cropped = crop_around_target(sample, 2, torch.Generator().manual_seed(seed))
+    corners = set()
+    for seed in range(20):
+        cropped = crop_around_target(sample, 2, 1.0, torch.Generator().manual_seed(seed))
         assert cropped["mask_a"].sum() > 0 and cropped["enc_a"]["visual"].shape[-1] == 2
+        corners.add(tuple(torch.nonzero(cropped["mask_a"][0]).min(0).values.tolist()))
+    assert len(corners) > 1  # the target is not always at the same place in the crop
+    anywhere = [crop_around_target(sample, 2, 0.0, torch.Generator().manual_seed(seed))["mask_a"].sum() > 0
+                for seed in range(20)]
+    assert 0 < sum(anywhere) < 20  # without the target rule, some crops miss it
 
 
 def test_cropped_batches_train():

@@ -168,5 +168,5 @@ class PairFeatureDataset(Dataset):
             g = torch.Generator().manual_seed(int(rng.integers(2 ** 31)))
             sample = augment_sample(sample, self.augment, g)
             if self.cropping:
-                sample = crop_around_target(sample, self.augment.crop_tokens, g)
+                sample = crop_around_target(sample, self.augment.crop_tokens, self.augment.crop_target_prob, g)
         return sample

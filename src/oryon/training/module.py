@@ -68,6 +68,7 @@ class AugmentConfig:
     # around the target, 4x less work per view at 12 of 24; the last `full_epochs` epochs see whole
     # images, as inference does. 0 = never crop.
     crop_tokens: int = setting(12, ge=0)
+    crop_target_prob: float = setting(0.7, ge=0.0, le=1.0)  # else the crop is anywhere (maybe no target)
     full_epochs: int = setting(1, ge=0)
 
     def __post_init__(self) -> None:
@@ -119,9 +120,12 @@ def crop_view(sample: dict, view: str, top: int, left: int, size: int) -> dict:
     return out
 
 
-def crop_around_target(sample: dict, size: int, generator: torch.Generator | None = None) -> dict:
-    """Crop each view to `size` x `size` coarse cells at a random offset that keeps the centre of
-    the target's mask inside the crop's middle half (so the object and some context are seen)."""
+def crop_around_target(sample: dict, size: int, target_prob: float = 1.0,
+                       generator: torch.Generator | None = None) -> dict:
+    """Crop each view to `size` x `size` coarse cells: with probability `target_prob` anywhere the
+    centre of the target's mask stays inside the crop, else anywhere in the image (the crop may then
+    hold no target: the model must learn that a window can show only other objects, and must not
+    learn that the target sits in the middle of what it sees)."""
     for view in ("a", "q"):
         coarse = sample[f"enc_{view}"]["visual"].shape[-1]
         if size >= coarse:
@@ -129,9 +133,13 @@ def crop_around_target(sample: dict, size: int, generator: torch.Generator | Non
         mask = sample[f"mask_{view}"][0]
         f = mask.shape[-1] // coarse
         ys, xs = torch.nonzero(mask > 0.5, as_tuple=True)
-        centre = (torch.stack([ys.float().mean(), xs.float().mean()]) / f) if len(ys) else torch.full((2,), coarse / 2)
-        jitter = (torch.rand(2, generator=generator) - 0.5) * (size / 2)
-        top, left = (centre + jitter - size / 2).round().long().clamp(0, coarse - size).tolist()
+        u = torch.rand(3, generator=generator)
+        if len(ys) and u[0] < target_prob:
+            centre = torch.stack([ys.float().mean(), xs.float().mean()]) / f
+            corner = centre - u[1:] * size
+        else:
+            corner = u[1:] * (coarse - size + 1) - 0.5
+        top, left = corner.round().long().clamp(0, coarse - size).tolist()
         sample = crop_view(sample, view, top, left, size)
     return sample
 
