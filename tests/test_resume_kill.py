@@ -152,3 +152,8 @@ def test_train_resumes_from_the_saved_step(sig, dataset, trained, tmp_path):
     assert log["steps"] == trained["steps"] and log["epochs"] == trained["epochs"]
     assert 0 < log["resumed_from_step"] < trained["steps"]  # continued from the saved step
     assert log["trained_with"] == trained["trained_with"]
+    # and with the optimiser's state: Adam counted every step, not only those after the resume
+    import torch
+
+    adam = torch.load(out / "last.ckpt", map_location="cpu", weights_only=True)["optimizer_states"][0]["state"]
+    assert adam and {int(v["step"]) for v in adam.values()} == {trained["steps"]}
