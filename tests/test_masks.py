@@ -122,7 +122,7 @@ def test_refinement_keeps_the_network_mask_without_depth_or_probability(scene):
 
 
 def test_mask_refine_setting():
-    assert PipelineConfig().mask_refine == "depth"  # validated on the seed-7 split (README)
+    assert PipelineConfig().mask_refine == "joint"  # validated on the seed-7 split (README)
     cfg = apply_overrides(PipelineConfig(), ["mask_refine=none", "mask_refinement.keep_threshold=0.4"])
     assert cfg.mask_refine == "none" and cfg.mask_refinement.keep_threshold == 0.4
     for bad in (["mask_refine=crf"], ["mask_refinement.keep_threshold=2"]):
@@ -212,8 +212,7 @@ def test_joint_refinement_picks_the_object_the_other_view_also_shows(catalog_mod
     prob_a = _blob_on(scene.masks_visib, [0.1, 0.8, 0.1])
     joint_a, _ = refine_pair((prob_a, prob_q), views, 0.5)
     assert mask_iou(joint_a, refine_mask(prob_a, views[0], 0.5)) > 0.95
-
-
-def test_joint_refinement_runs_in_the_pipeline_settings():
-    cfg = apply_overrides(PipelineConfig(), ["mask_refine=joint", "mask_refinement.colour_weight=2"])
-    assert cfg.mask_refine == "joint" and cfg.mask_refinement.colour_weight == 2.0
+    # a view without depth has no segments: both views keep what each gives on its own
+    no_depth = View(query.rgb, np.zeros_like(query.depth), query.K)
+    joint_a, joint_q = refine_pair((prob_a, prob_q), (views[0], no_depth), 0.5)
+    assert np.array_equal(joint_q, prob_q > 0.5) and np.array_equal(joint_a, refine_mask(prob_a, views[0], 0.5))

@@ -28,9 +28,10 @@ class PipelineConfig:
     mask_threshold: sigmoid probability above which a pixel is on the object.
     min_mask_pixels: fewer predicted object pixels (at feature resolution) means "object not found".
     min_inliers: a registration backed by fewer inlier matches is reported as a failure, not a pose.
-    mask_refine: "depth" (default: snap the predicted mask to RGB-D segments, `oryon.mask_refine`;
-        settings in `mask_refinement`; chosen on the seed-7 validation split, see README) or "none"
-        (the paper: the thresholded network mask). Predicted masks only.
+    mask_refine: "joint" (default: snap the predicted masks to RGB-D segments, choosing the object in
+        both views together), "depth" (each view on its own) or "none" (the paper: the thresholded
+        network mask); `oryon.mask_refine`, settings in `mask_refinement`, chosen on the seed-7
+        validation split (see README). Predicted masks only.
     """
 
     model: str = "lite"
@@ -43,7 +44,7 @@ class PipelineConfig:
     mask_threshold: float = setting(0.5, gt=0.0, lt=1.0)
     min_mask_pixels: int = setting(20, ge=1)
     min_inliers: int = setting(6, ge=3)  # a rigid transform needs 3 points
-    mask_refine: str = setting("depth", choices=MASK_REFINE_MODES)
+    mask_refine: str = setting("joint", choices=MASK_REFINE_MODES)
     mask_refinement: MaskRefineConfig = field(default_factory=MaskRefineConfig)
     matching: MatchingConfig = field(default_factory=MatchingConfig)
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
