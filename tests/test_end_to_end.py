@@ -55,11 +55,13 @@ def test_evaluate_gt_corr_is_an_upper_bound_and_resumes(dataset, tmp_path):
 
 
 def test_estimate_gives_the_pose_of_evaluate(dataset, tmp_path):
-    summary = evaluate(dataset, tmp_path / "eval", EvalConfig(method="oryon", workers=1, limit=1), split="train",
+    summary = evaluate(dataset, tmp_path / "eval", EvalConfig(method="oryon", workers=1), split="train",
                        progress=False)
-    assert summary["n_pairs"] == 1
-    pair = load_pairs(pairs_path(dataset, "train"))[0]
-    record = json.loads(next((tmp_path / "eval" / "pairs").glob("*.json")).read_text())
+    pairs = {p.pair_id: p for p in load_pairs(pairs_path(dataset, "train"))}
+    assert summary["n_pairs"] == len(pairs)
+    records = [json.loads(f.read_text()) for f in sorted((tmp_path / "eval" / "pairs").glob("*.json"))]
+    record = next(r for r in records if r["T_pred"] is not None)  # a pair with a pose (failures: elsewhere)
+    pair = pairs[record["pair_id"]]
     ds = BopDataset(dataset, "train")
     args = ["estimate", "--prompt", pair.prompt, "--out", str(tmp_path / "est")]
     for side, scene, im in (("anchor", pair.scene_a, pair.im_a), ("query", pair.scene_q, pair.im_q)):
@@ -71,8 +73,7 @@ def test_estimate_gives_the_pose_of_evaluate(dataset, tmp_path):
                  f"--{side}-intrinsics", str(k_file)]
     code = main(args)
     pose = json.loads((tmp_path / "est" / "pose.json").read_text())
-    # this seeded pair gets a pose from both (the failure path is tested in test_failures_are_results...)
-    assert record["T_pred"] is not None and code == 0
+    assert code == 0
     assert np.allclose(pose["T_aq"], record["T_pred"], atol=1e-6)
     assert (tmp_path / "est" / "matches.png").is_file() and (tmp_path / "est" / "mask_query.png").is_file()
 
