@@ -19,6 +19,11 @@ for s in 0 99; do
   done
   $P scripts/bench_prompt_following.py data/bench$s --images 60 > "$R/prompt-following-s$s.txt"
 done
+for s in 0 99; do  # noisy depth, the default pipeline (the data as scripts/run_shape_eval.sh makes it)
+  [ -f data/bench$s-noisy/pairs/test.json ] || $O synth data/bench$s-noisy --split test --pairs 200 --seed $s --depth-noise
+  [ -f "$R/n$s-new-joint-pred/summary.json" ] || $O evaluate data/bench$s-noisy --out "$R/n$s-new-joint-pred" \
+    --prior predicted --workers 2 > "$R/n$s-new-joint-pred.log" 2>&1
+done
 for v in name misleading object; do  # the paper's prompt ablation, masks only (seed 0)
   [ -f "$R/new-s0-$v.json" ] || $P scripts/eval_masks.py data/bench0 --pairs 200 --prompt $v \
     --config mask_refine=joint --config mask_refine=none --json "$R/new-s0-$v.json"
