@@ -10,9 +10,9 @@ kept whole: those whose mean probability reaches `keep_threshold`, and the one t
 network's own mask unless its mean probability is too low (`holder_threshold`) and others were kept.
 
 `mask_refine=joint` also uses the other view: the object is the same in both, its neighbours mostly
-are not. Each view's likeliest object segments are paired across the views and each pair is scored
-by both mean probabilities, the similarity of the segments' colour histograms and of their 3D sizes;
-the best pair is the object. The hypotheses of a view are its likeliest segments, each with the
+are not. Each view's object hypotheses are paired across the views and each pair is scored by both
+mean probabilities, the likeness of their colour histograms (and, off by default, of their 3D sizes)
+and the share of each view's probability they cover; the best pair is the object. The hypotheses of a view are its likeliest segments, each with the
 touching segments of nearly as high probability (one object cut into several segments, e.g. a mug
 and its handle), and the objects that `depth` would keep (its segments clustered in 3D). When
 the network puts more probability on a neighbour than on the object in one view, the object's
@@ -114,7 +114,7 @@ class Segments:
     labels: np.ndarray
     plane: np.ndarray
     structure: np.ndarray
-    points: np.ndarray | None = None
+    points: np.ndarray
 
     @property
     def count(self) -> int:
@@ -389,9 +389,9 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     """
     stats = [_segment_stats(p, s, threshold, cfg) for p, s in zip(probs, segments)]
     hyps = []
-    for (mean, objects, _), prob, s in zip(stats, probs, segments):
-        h = candidate_objects(mean, objects, segment_adjacency(s, cfg.touch_mm), cfg)
-        confident = _depth_keep(prob, s, threshold, cfg, (mean, objects, _))
+    for st, prob, s in zip(stats, probs, segments):
+        h = candidate_objects(st[0], st[1], segment_adjacency(s, cfg.touch_mm), cfg)
+        confident = _depth_keep(prob, s, threshold, cfg, st)
         if confident is not None:
             h += _clusters(s, confident, cfg.cluster_mm)
         hyps.append(h)

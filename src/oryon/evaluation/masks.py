@@ -24,14 +24,27 @@ from oryon.metrics import MASK_OUTCOMES, mask_iou, mask_outcome
 HEADER = ["setting", "mIoU", *MASK_OUTCOMES, "miss on other object", "miss on background", "s/pair"]
 
 
+def _cache_key(pipe, pairs: list[Pair], variant: str) -> str:
+    """What cached probabilities depend on: the trained weights (not the model's name: "lite" names
+    whichever checkpoint is shipped), the prompt variant and the pairs."""
+    import hashlib
+    import json
+
+    h = hashlib.sha256()
+    for name, t in sorted(pipe.model.trainable_state_dict().items()):
+        h.update(name.encode() + t.detach().cpu().contiguous().numpy().tobytes())
+    return json.dumps([h.hexdigest(), variant, [p.pair_id for p in pairs]])
+
+
 def network_probabilities(pipe, ds: BopDataset, pairs: list[Pair], variant: str = "full",
                           cache: str | Path | None = None) -> list[np.ndarray]:
-    """[prob_a, prob_q] of every pair, flattened (2 * len(pairs) arrays of (h, w)); cached in `cache`."""
+    """[prob_a, prob_q] of every pair, flattened (2 * len(pairs) arrays of (h, w)); cached in `cache`,
+    which is reused only for the same weights, prompt variant and pairs."""
+    key = _cache_key(pipe, pairs, variant) if cache is not None else None
     if cache is not None and Path(cache).is_file():
         with np.load(cache) as f:
-            probs = [f[f"p{i}"] for i in range(len(f.files))]
-        if len(probs) == 2 * len(pairs):
-            return probs
+            if "key" in f.files and str(f["key"]) == key:
+                return [f[f"p{i}"] for i in range(2 * len(pairs))]
     probs = []
     for p in pairs:
         prob_a, prob_q = pipe.predict_probabilities(ds.view(p.scene_a, p.im_a), ds.view(p.scene_q, p.im_q),
@@ -40,7 +53,8 @@ def network_probabilities(pipe, ds: BopDataset, pairs: list[Pair], variant: str 
     if cache is not None:
         from oryon.io import atomic_write
 
-        atomic_write(cache, lambda tmp: np.savez_compressed(tmp, **{f"p{i}": pr for i, pr in enumerate(probs)}))
+        arrays = {f"p{i}": pr for i, pr in enumerate(probs)}
+        atomic_write(cache, lambda tmp: np.savez_compressed(tmp, key=np.array(key), **arrays))
     return probs
 
 
