@@ -36,3 +36,19 @@ def test_cached_probabilities_follow_the_weights(dataset, tmp_path, monkeypatch)
     assert len(calls) == 6  # other weights under the same model name
     row = score_masks(pipe, first, ground_truth(ds, pairs), ["mask_refine=joint"])
     assert sum(row[k] for k in MASK_OUTCOMES) == 4 and 0.0 <= row["mIoU"] <= 100.0
+
+
+def test_evaluation_runs_are_tied_to_the_weights_content(tmp_path):
+    from oryon.config import PipelineConfig
+    from oryon.io import files_digest
+    from oryon.model.pretrained import pretrained_path
+    from oryon.pipeline import trained_weight_files
+
+    shipped = pretrained_path("oryon-lite")
+    assert trained_weight_files(PipelineConfig()) == [shipped]  # "lite" means the shipped file
+    copy = tmp_path / "mine.safetensors"
+    copy.write_bytes(shipped.read_bytes())
+    assert trained_weight_files(PipelineConfig(model=str(copy))) == [copy]
+    before = files_digest([copy])
+    copy.write_bytes(shipped.read_bytes()[:-1] + b"\0")
+    assert files_digest([copy]) != before  # what `oryon evaluate` records as weights_sha256

@@ -106,17 +106,30 @@ def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, 
     return PoseResult(T, mask_a, mask_q, lifted, reg.inliers, reg.confidence, reason, timings)
 
 
+def trained_weight_files(cfg: PipelineConfig) -> list[Path]:
+    """The files of trained fusion + decoder weights cfg names: cfg.model or cfg.checkpoint when
+    they are files, else the shipped checkpoint a preset falls back to (when it is here)."""
+    from oryon.model import list_presets
+    from oryon.model.pretrained import PRETRAINED, pretrained_path
+
+    if cfg.model not in list_presets():
+        return [Path(cfg.model)] if Path(cfg.model).is_file() else []
+    name = cfg.checkpoint or ("oryon-lite" if cfg.model == "lite" else None)
+    if name in PRETRAINED:
+        try:
+            return [pretrained_path(name)]
+        except OryonInputError:  # not shipped here: loading says so
+            return []
+    return [Path(name)] if name is not None and Path(name).is_file() else []
+
+
 def check_model_files(cfg: PipelineConfig) -> None:
     """Fail fast, before any encoder is built or any output written, on an Oryon checkpoint file
     (cfg.model or cfg.checkpoint) that is damaged or not ours."""
-    from oryon.model import list_presets
     from oryon.model.factory import read_checkpoint
-    from oryon.model.pretrained import PRETRAINED
 
-    for path in (cfg.model if cfg.model not in list_presets() else None,
-                 cfg.checkpoint if cfg.checkpoint not in PRETRAINED else None):
-        if path is not None and Path(path).is_file():
-            read_checkpoint(path)
+    for path in trained_weight_files(cfg):
+        read_checkpoint(path)
 
 
 def load_model(cfg: PipelineConfig):

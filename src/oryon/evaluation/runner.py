@@ -254,12 +254,16 @@ def evaluate(data_root: str | Path, out_dir: str | Path, cfg: EvalConfig | None 
     pairs = load_pairs(pairs_file)[: cfg.limit]
     ds = BopDataset(data_root, split)  # fail early on a wrong dataset path
     check_output_dir(out)
+    weights = None
     if cfg.uses_network:
-        from oryon.pipeline import check_model_files
+        from oryon.pipeline import check_model_files, trained_weight_files
 
         check_model_files(cfg.pipeline)
+        # the weights' content, not only their name: "lite" names whichever checkpoint is shipped
+        weights = files_digest(trained_weight_files(cfg.pipeline))
     (out / "pairs").mkdir(parents=True, exist_ok=True)
     run_id = {"config": {k: v for k, v in asdict(cfg).items() if k not in ("limit", "workers")},
+              "weights_sha256": weights,
               # where the dataset and pair list are (`oryon report` reads them) and what they hold
               "data": str(data_root.resolve()), "split": split, "pairs_file": str(pairs_file.resolve()),
               "pairs_sha256": files_digest([pairs_file]), "data_sha256": _dataset_digest(ds, pairs_file)}
