@@ -44,6 +44,20 @@ def encode_text_uncached(model, prompt: str):
     return model.encode_text([prompt])
 
 
+def fidelity(model, rgb_a, rgb_q, prompt: str, out: dict, dtype: str) -> dict:
+    """How far this precision's outputs are from fp32's, same model and inputs: the mean cosine of the
+    per-cell features and the IoU of the two predicted masks (logit > 0)."""
+    if dtype == "fp32":
+        return {}
+    model.set_encoder_dtype("fp32")
+    ref = model.forward_features(model.encode_images(rgb_a), model.encode_images(rgb_q), model.encode_text([prompt]))
+    model.set_encoder_dtype(dtype)
+    cos = torch.nn.functional.cosine_similarity(out["feats_a"], ref["feats_a"], dim=1).mean().item()
+    pred, gt = out["mask_logits_a"] > 0, ref["mask_logits_a"] > 0
+    iou = ((pred & gt).sum() / (pred | gt).sum().clamp(min=1)).item()
+    return {"feature_cosine_vs_fp32": cos, "mask_iou_vs_fp32": iou}
+
+
 @torch.no_grad()
 def bench(preset: str, repeats: int, dtype: str = "fp32", warmup: bool = True) -> dict:
     anchor, query, info = load_example()
@@ -65,7 +79,8 @@ def bench(preset: str, repeats: int, dtype: str = "fp32", warmup: bool = True) -
                                                     cfg.matching), repeats)
     _, t_reg = timed(lambda: solve_pose(matches, anchor, query, mask_a, mask_q, cfg), repeats)
     rest = t_head + t_match + t_reg
-    return {"preset": preset, "encoder_dtype": dtype, "trainable_parameters": model.num_trainable_parameters(),
+    return {**fidelity(model, img(anchor), img(query), info["prompt"], out, dtype),
+            "preset": preset, "encoder_dtype": dtype, "trainable_parameters": model.num_trainable_parameters(),
             "image_encoder_s_per_image": t_img, "text_encoder_s_per_prompt": t_txt,
             "text_cached_s": t_txt_cached, "fusion_decoder_s_per_pair": t_head, "matching_s": t_match,
             "registration_s": t_reg, "total_s_per_pair": 2 * t_img + t_txt + rest,
@@ -90,6 +105,10 @@ def main() -> None:
               f"{r['image_encoder_s_per_image']:.3f} | {r['text_encoder_s_per_prompt']:.3f} | {r['text_cached_s']:.4f} | "
               f"{r['fusion_decoder_s_per_pair']:.3f} | {r['matching_s']:.3f} | {r['registration_s']:.3f} | "
               f"{r['total_s_per_pair']:.2f} | {r['total_cached_s_per_pair']:.2f} |")
+    for r in rows:
+        if "feature_cosine_vs_fp32" in r:
+            print(f"\n{r['preset']} {r['encoder_dtype']} against fp32 (same model, same pair): feature cosine "
+                  f"{r['feature_cosine_vs_fp32']:.4f}, anchor mask IoU {r['mask_iou_vs_fp32']:.3f}")
     cpu = torch.device("cpu")
     print(f"\n{torch.get_num_threads()} threads; native bf16 on this CPU: {bf16_supported(cpu)}; "
           f"encoder_dtype=auto picks {resolve_encoder_dtype('auto', cpu, 'clip_swin') or 'fp32'} for the paper preset")
