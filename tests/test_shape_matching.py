@@ -10,13 +10,13 @@ from oryon.data.bop import BopDataset
 from oryon.data.pairs import load_pairs, pairs_path
 from oryon.data.scenes import SynthConfig
 from oryon.demo import load_example, pose_error
-from oryon.descriptors import GeometricConfig, object_cloud, object_clouds, point_descriptors
+from oryon.descriptors import GeometricConfig, ObjectCloud, object_cloud, object_clouds, point_descriptors
 from oryon.data.images import resize_mask
 from oryon.geometry import axis_angle_to_R, backproject, make_K, make_T, subsample, transform_points
 from oryon.matching import MatchingConfig, match_features, match_points
 from oryon.pipeline import EVIDENCE_POINTS, OryonPipeline
 from oryon.registration import DepthEvidence, RegistrationConfig, register
-from oryon.registration.verify import best_verified, flipped_hypotheses
+from oryon.registration.verify import best_verified, flipped_hypotheses, standardised_colours
 
 K = make_K(500.0, 500.0, 160.0, 120.0)
 
@@ -73,6 +73,60 @@ def test_verification_picks_the_true_pose_among_hypotheses():
     assert best == 2 and scores[2] > scores.max(initial=-1, where=np.arange(5) != 2) + 0.1
     # the flips of a hypothesis include the pose turned about the object's main axes
     assert flipped_hypotheses(T_gt[None], ev_a.points).shape == (3, 4, 4)
+
+
+def _two_colour_card(T_aq: np.ndarray, gain: float = 1.0, offset: float = 0.0):
+    """A 200 x 100 mm card, red on its left half and blue on its right, 500 mm in front of the camera
+    (anchor frame), seen moved by T_aq (a motion in its plane) before a wall at 800 mm: rgb (H, W, 3)
+    uint8 with the light's gain and offset, depth (H, W) mm and the card's mask, ray-cast per pixel."""
+    H, W = 240, 320
+    u, v = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
+    on_card_plane = np.stack([(u - K[0, 2]) / K[0, 0] * 500, (v - K[1, 2]) / K[1, 1] * 500, np.full_like(u, 500)], -1)
+    in_anchor = transform_points(np.linalg.inv(T_aq), on_card_plane.reshape(-1, 3)).reshape(H, W, 3)
+    mask = (np.abs(in_anchor[..., 0]) < 100) & (np.abs(in_anchor[..., 1]) < 50)
+    depth = np.where(mask, 500.0, 800.0)
+    colour = np.where((in_anchor[..., 0] < 0)[..., None], [200, 40, 30], [30, 60, 190])
+    rgb = np.where(mask[..., None], colour, [120, 120, 120]) * gain + offset
+    return np.clip(rgb, 0, 255).astype(np.uint8), depth, mask
+
+
+def test_colour_verification_tells_a_pose_from_its_shape_twin_under_other_light():
+    centre = np.array([0.0, 0.0, 500.0])
+    about_centre = lambda deg: make_T(axis_angle_to_R(np.array([0.0, 0, 1]), np.radians(deg)),  # noqa: E731
+                                      centre - axis_angle_to_R(np.array([0.0, 0, 1]), np.radians(deg)) @ centre)
+    T_gt = make_T(np.eye(3), np.array([20.0, -10, 0])) @ about_centre(30)
+    twin = T_gt @ about_centre(180)  # the same card in the same place, its colours swapped
+    evidence = []
+    for T, gain, offset in ((np.eye(4), 1.0, 0.0), (T_gt, 0.6, 30.0)):  # the query under dimmer, warmer light
+        rgb, depth, mask = _two_colour_card(T, gain, offset)
+        points = subsample(backproject(depth, K, mask)[0], EVIDENCE_POINTS, 0)
+        evidence.append(DepthEvidence(points, depth, K, mask, standardised_colours(rgb, mask)))
+    hypotheses = np.stack([twin, T_gt])
+    _, depth_only = best_verified(hypotheses, *evidence, tolerance=10.0, free_space_weight=1.0)
+    assert depth_only[1] > 0.9 and abs(depth_only[0] - depth_only[1]) < 0.02  # shape cannot tell them apart
+    best, scores = best_verified(hypotheses, *evidence, tolerance=10.0, free_space_weight=1.0,
+                                 colour_weight=0.75, colour_sigma=0.5)
+    assert best == 1 and scores[1] > scores[0] + 0.3 and scores[1] > 0.85
+
+
+def test_point_matches_both_directions_add_each_query_points_nearest_neighbour():
+    rng = np.random.default_rng(0)
+    desc_q = rng.normal(size=(50, 33))
+    desc_a = desc_q[:40] + 0.05 * rng.normal(size=(40, 33))  # A sees 40 of Q's 50 points
+    cloud = lambda n: ObjectCloud(rng.normal(size=(n, 3)), np.zeros((n, 3)), np.zeros((n, 33)),  # noqa: E731
+                                  rng.uniform(0, 100, (n, 2)), 1.0)
+    cloud_a, cloud_q = cloud(40), cloud(50)
+    unit = lambda d: d / np.linalg.norm(d, axis=1, keepdims=True)  # noqa: E731
+    pairs = {}
+    for both in (False, True):
+        cfg = MatchingConfig(geometric=GeometricConfig(both_directions=both, max_matches=1000))
+        m = match_points(unit(desc_a), unit(desc_q), cloud_a, cloud_q, cfg)
+        ia = [int(np.flatnonzero((cloud_a.points == p).all(1))[0]) for p in m.P_a]
+        iq = [int(np.flatnonzero((cloud_q.points == p).all(1))[0]) for p in m.P_q]
+        pairs[both] = set(zip(ia, iq))
+        assert len(pairs[both]) == len(m)  # no pair twice
+    assert pairs[False] == {(i, i) for i in range(40)}  # A -> Q: every anchor point to its twin
+    assert pairs[False] < pairs[True] and {q for _, q in pairs[True]} == set(range(50))  # plus Q -> A
 
 
 def test_fpfh_baseline_and_shape_pipeline_recover_the_example_pose():

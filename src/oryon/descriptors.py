@@ -32,19 +32,26 @@ class GeometricConfig:
     visual_weight: share w of the visual part in "fused" descriptors (cos = (1 - w) cos_fpfh + w cos_visual).
     max_dist, mutual: point matches are kept where dist = 0.5 (1 - cos) <= max_dist (and, if mutual, where
         they are each other's nearest neighbour).
+    both_directions: match A's points to their nearest neighbours in Q and Q's to theirs in A, and keep
+        both sets: a point whose nearest neighbour is wrong one way is often right the other way
+        (validation split: AR 72.9 -> 74.5 clean, 65.5 -> 68.4 noisy, with 1500 matches).
     max_matches: at most this many point matches, best first (more than the paper's 500 visual matches:
-        on the validation split 1000 gave RANSAC more correct ones to sample).
+        on the validation split 1000 gave RANSAC more correct ones to sample than 500, and 1500 more
+        than 1000 once matches go both directions).
+    feature_radius 4 voxels (5 in Open3D's recipe) was chosen on the validation split (AR 69.9 -> 71.1
+    clean, 62.9 both at 4 and 5 with noisy depth).
     """
 
     voxel_fraction: float = setting(1 / 30, gt=0.0, lt=1.0)
     normal_radius: float = setting(2.0, gt=0.0)
-    feature_radius: float = setting(5.0, gt=0.0)
+    feature_radius: float = setting(4.0, gt=0.0)
     outlier_neighbours: int = setting(16, ge=0)
     outlier_std: float = setting(2.0, gt=0.0)
     visual_weight: float = setting(0.5, ge=0.0, le=1.0)
     max_dist: float = setting(1.0, ge=0.0, le=1.0)
-    max_matches: int = setting(1000, ge=1)
+    max_matches: int = setting(1500, ge=1)
     mutual: bool = False
+    both_directions: bool = True
 
     def __post_init__(self) -> None:
         validate_settings(self)

@@ -181,12 +181,17 @@ def match_features(
 
 def match_points(desc_a: np.ndarray, desc_q: np.ndarray, cloud_a, cloud_q, cfg: MatchingConfig | None = None) -> Matches:
     """Matches between two object clouds (`oryon.descriptors.ObjectCloud`) by their (N, D) / (K, D) unit
-    point descriptors: nearest neighbours A -> Q under cfg.geometric's distance and mutual settings, best
-    first, at most cfg.geometric.max_matches. The matches carry the clouds' 3D points and their pixels."""
+    point descriptors: nearest neighbours A -> Q (and Q -> A, if cfg.geometric.both_directions) under
+    cfg.geometric's distance and mutual settings, best first, at most cfg.geometric.max_matches. The
+    matches carry the clouds' 3D points and their pixels."""
     cfg = cfg or MatchingConfig()
     if len(desc_a) == 0 or len(desc_q) == 0:
         return Matches.empty()
     ia, iq, scores = nearest_neighbour_matches(desc_a, desc_q, cfg.geometric.max_dist, cfg.geometric.mutual)
+    if cfg.geometric.both_directions:
+        jq, ja, scores_qa = nearest_neighbour_matches(desc_q, desc_a, cfg.geometric.max_dist, cfg.geometric.mutual)
+        new = ~np.isin(ja * len(desc_q) + jq, ia * len(desc_q) + iq)  # pairs A -> Q did not find already
+        ia, iq, scores = np.concatenate([ia, ja[new]]), np.concatenate([iq, jq[new]]), np.concatenate([scores, scores_qa[new]])
     matches = Matches(cloud_a.uv[ia], cloud_q.uv[iq], scores, cloud_a.points[ia], cloud_q.points[iq], cloud_a.voxel)
     return matches.top(cfg.geometric.max_matches)
 

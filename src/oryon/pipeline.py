@@ -28,6 +28,7 @@ from oryon.io import write_json_atomic
 from oryon.mask_refine import refine_mask, refine_pair
 from oryon.matching import Matches, lift_matches, match_features, match_points
 from oryon.registration import DepthEvidence, RegistrationResult, for_spacing, register
+from oryon.registration.verify import standardised_colours
 
 EVIDENCE_POINTS = 2000  # object points per view used to verify a pose: plenty for shares, cheap to project
 
@@ -89,9 +90,10 @@ def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, 
         clouds = {"cloud_a": backproject(anchor.depth, anchor.K, mask_a)[0],
                   "cloud_q": backproject(query.depth, query.K, mask_q)[0]}
     if rc.verify:
-        clouds["evidence"] = (
-            DepthEvidence(subsample(clouds["cloud_a"], EVIDENCE_POINTS, rc.seed), anchor.depth, anchor.K, mask_a),
-            DepthEvidence(subsample(clouds["cloud_q"], EVIDENCE_POINTS, rc.seed), query.depth, query.K, mask_q))
+        clouds["evidence"] = tuple(
+            DepthEvidence(subsample(clouds[cloud], EVIDENCE_POINTS, rc.seed), view.depth, view.K, mask,
+                          standardised_colours(view.rgb, mask) if rc.verify_colour_weight > 0 else None)
+            for cloud, view, mask in (("cloud_a", anchor, mask_a), ("cloud_q", query, mask_q)))
     reg: RegistrationResult = register(P_a, P_q, rc, **clouds)
     timings["registration"] = time.perf_counter() - t0
     T, reason = reg.T, reg.reason

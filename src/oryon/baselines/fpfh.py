@@ -21,13 +21,14 @@ MIN_POINTS = 10
 
 @dataclass
 class FpfhBaselineConfig:
-    """Distances are multiples of the voxel (Open3D's tutorial values).
+    """Distances are multiples of the voxel (Open3D's tutorial values, FPFH radius 5 voxels included:
+    the baseline keeps them, the default matcher's radius was tuned on the validation split).
 
     ransac_distance: inlier distance of RANSAC; icp_distance: correspondence distance of the ICP.
     ransac_iterations, ransac_confidence: RANSAC's stopping criteria; seed: Open3D's random seed.
     """
 
-    geometric: GeometricConfig = field(default_factory=GeometricConfig)
+    geometric: GeometricConfig = field(default_factory=lambda: GeometricConfig(feature_radius=5.0))
     mutual_filter: bool = True
     ransac_distance: float = setting(1.5, gt=0.0)
     icp_distance: float = setting(0.8, gt=0.0)

@@ -38,7 +38,9 @@ class RegistrationConfig:
         threshold and verification tolerance are at least spacing_factor x s and the ICP distance twice that.
     verify: choose among the solver's `verify_hypotheses` best hypotheses by depth consistency
         (`oryon.registration.verify`): points within `verify_tolerance` mm of the observed surface count
-        for a pose, points in free space against it, with weight `free_space_weight`. The 180-degree flips
+        for a pose, points in free space against it, with weight `free_space_weight`; with
+        `verify_colour_weight` > 0 a point on the surface counts by its colour agreement too, with
+        standardised colours `verify_colour_sigma` apart agreeing by exp(-1/2) (`oryon.registration.verify`). The 180-degree flips
         of the `verify_flips` best hypotheses join the candidates; with `icp`, the `verify_refine` most
         consistent candidates are refined by a short ICP (`verify_icp_iterations` on `verify_icp_points`
         points per view) and scored again.
@@ -50,7 +52,7 @@ class RegistrationConfig:
 
     solver: str = setting("ransac", choices=SOLVERS)
     inlier_threshold: float = setting(10.0, gt=0.0)
-    ransac_iterations: int = setting(50000, ge=1)
+    ransac_iterations: int = setting(100000, ge=1)
     ransac_edge_ratio: float = setting(0.9, ge=0.0, le=1.0)
     seed: int = setting(0, ge=0)
     spectral_max_seeds: int = setting(100, ge=1)
@@ -68,8 +70,10 @@ class RegistrationConfig:
     verify_hypotheses: int = setting(50, ge=1)
     verify_tolerance: float = setting(10.0, gt=0.0)
     free_space_weight: float = setting(1.0, ge=0.0)
-    verify_flips: int = setting(3, ge=0)
-    verify_refine: int = setting(8, ge=0)
+    verify_colour_weight: float = setting(0.75, ge=0.0, le=1.0)
+    verify_colour_sigma: float = setting(0.5, gt=0.0)
+    verify_flips: int = setting(10, ge=0)
+    verify_refine: int = setting(32, ge=0)
     verify_icp_iterations: int = setting(10, ge=1)
     verify_icp_points: int = setting(500, ge=3)
     pointdsc_weights: str | None = None
@@ -125,17 +129,18 @@ def register(
     if not result.success or not (cfg.icp or cfg.verify):
         return result
     T, score = result.T, None
+    weights = (cfg.verify_tolerance, cfg.free_space_weight, cfg.verify_colour_weight, cfg.verify_colour_sigma)
     if cfg.verify:
         anchor, query = evidence
         hypotheses = result.hypotheses if result.hypotheses is not None else result.T[None]
         hypotheses = np.concatenate([hypotheses, flipped_hypotheses(hypotheses[: cfg.verify_flips], anchor.points)])
-        best, scores = best_verified(hypotheses, anchor, query, cfg.verify_tolerance, cfg.free_space_weight)
+        best, scores = best_verified(hypotheses, anchor, query, *weights)
         if cfg.icp:  # a rough but right pose can trail a precise wrong one until both are refined
             src, dst = anchor.points[: cfg.verify_icp_points], query.points[: cfg.verify_icp_points]
             top = np.argsort(-scores, kind="stable")[: cfg.verify_refine]
             refined = np.stack([icp_refine(T, src, dst, cfg.verify_icp_iterations, cfg.icp_max_distance,
                                            cfg.icp_trim_ratio, seed=cfg.seed) for T in hypotheses[top]])
-            _, refined_scores = best_verified(refined, anchor, query, cfg.verify_tolerance, cfg.free_space_weight)
+            _, refined_scores = best_verified(refined, anchor, query, *weights)
             hypotheses, scores = np.concatenate([hypotheses, refined]), np.concatenate([scores, refined_scores])
             best = int(np.argmax(scores))
         T, score = hypotheses[best], scores[best]
@@ -143,8 +148,7 @@ def register(
         T_icp = icp_refine(T, cloud_a, cloud_q, cfg.icp_iterations, cfg.icp_max_distance, cfg.icp_trim_ratio,
                            max_points=cfg.icp_points, seed=cfg.seed, point_to_plane=cfg.icp_point_to_plane)
         # ICP can slide two partial views into a wrong overlap: keep it only if the depth agrees more
-        score_icp = None if score is None else consistency_score(T_icp, *evidence, cfg.verify_tolerance,
-                                                                  cfg.free_space_weight)
+        score_icp = None if score is None else consistency_score(T_icp, *evidence, *weights)
         if score is None or score_icp >= score:
             T, score = T_icp, score_icp
     inliers = residuals(T, np.asarray(P_a, dtype=np.float64), np.asarray(P_q, dtype=np.float64)) < cfg.inlier_threshold

@@ -5,6 +5,11 @@ query's observed surface inside the query mask, and none of them lies in front o
 (free space: the camera saw through that spot, so the object cannot be there). The same holds the other
 way round with the inverse pose; the score averages both directions, so neither view's occlusions
 decide alone. Points that land behind the observed surface (hidden) or outside the image say nothing.
+
+Shape alone cannot tell a box from the box turned over, or a cap from its mirror pose. Where the views
+carry colour, a point on the observed surface can also count by how well its colour agrees with the
+colour seen there (`colour_weight`): each view's colours are standardised over its object mask first,
+so a change of light between the two scenes (gain and offset per channel) does not count against a pose.
 """
 from __future__ import annotations
 
@@ -15,22 +20,47 @@ import numpy as np
 from oryon.geometry import invert_T, project, transform_points
 
 
+COLOUR_STD_FLOOR = 8.0  # of 255: a plain-coloured object's pixel noise must not become a colour pattern
+
+
+def standardised_colours(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(H, W, 3) colours minus the object's mean, over its standard deviation per channel (masked pixels
+    of the (H, W, 3) uint8 image, (H, W) bool mask) -> (H, W, 3) float32."""
+    rgb = np.asarray(rgb, np.float32)
+    inside = rgb[np.asarray(mask, bool)]
+    if len(inside) == 0:
+        return np.zeros_like(rgb)
+    return (rgb - inside.mean(0)) / np.maximum(inside.std(0), COLOUR_STD_FLOOR)
+
+
 @dataclass
 class DepthEvidence:
     """What one view offers to check a pose: object points (N, 3) mm (downsampled masked cloud), the depth
-    (H, W) mm with 0 = missing, intrinsics K (3, 3) and the object mask (H, W) bool."""
+    (H, W) mm with 0 = missing, intrinsics K (3, 3), the object mask (H, W) bool and, optionally, the
+    view's `standardised_colours` (H, W, 3), from which `point_colours` (N, 3) are read."""
 
     points: np.ndarray
     depth: np.ndarray
     K: np.ndarray
     mask: np.ndarray
+    colours: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.point_colours = None
+        if self.colours is not None and len(self.points):
+            H, W = self.depth.shape
+            uv = np.rint(project(self.points, self.K)).astype(np.int64)
+            uv = np.clip(uv, 0, [W - 1, H - 1])
+            self.point_colours = self.colours[uv[:, 1], uv[:, 0]]
 
 
 def one_way_consistency(T: np.ndarray, src: DepthEvidence, dst: DepthEvidence,
-                        tolerance: float) -> tuple[float, float]:
+                        tolerance: float, colour_weight: float = 0.0, colour_sigma: float = 1.0) -> tuple[float, float]:
     """Share of src's points that, moved by T (4, 4) into dst's camera, land on dst's observed object
     surface (|z - depth| < tolerance mm, inside dst's mask), and share that land in dst's free space
-    (z < depth - tolerance). Both over all src points."""
+    (z < depth - tolerance). Both over all src points. With colour_weight c > 0 and colours in both
+    views, a point on the surface counts (1 - c) + c x its colour agreement exp(-d^2 / 2 colour_sigma^2)
+    instead of 1, d being the distance of the two standardised colours."""
     if len(src.points) == 0:
         return 0.0, 0.0
     moved = transform_points(T, src.points)
@@ -46,22 +76,30 @@ def one_way_consistency(T: np.ndarray, src: DepthEvidence, dst: DepthEvidence,
     on_surface = seen & (np.abs(z - observed) < tolerance) & dst.mask[uv[idx, 1], uv[idx, 0]]
     in_free_space = seen & (z < observed - tolerance)
     n = len(src.points)
-    return float(on_surface.sum()) / n, float(in_free_space.sum()) / n
+    on = float(on_surface.sum())
+    if colour_weight > 0 and src.point_colours is not None and dst.colours is not None:
+        hit = idx[on_surface]
+        d2 = np.sum((src.point_colours[hit] - dst.colours[uv[hit, 1], uv[hit, 0]]) ** 2, axis=1)
+        on = (1 - colour_weight) * on + colour_weight * float(np.exp(-d2 / (2 * colour_sigma**2)).sum())
+    return on / n, float(in_free_space.sum()) / n
 
 
 def consistency_score(T: np.ndarray, anchor: DepthEvidence, query: DepthEvidence, tolerance: float,
-                      free_space_weight: float) -> float:
+                      free_space_weight: float, colour_weight: float = 0.0, colour_sigma: float = 1.0) -> float:
     """Symmetric depth-consistency score of T_aq in [-w, 1]: mean over A -> Q (T) and Q -> A (T^-1) of
-    (share on the observed object surface) - w (share in free space)."""
-    on_aq, free_aq = one_way_consistency(T, anchor, query, tolerance)
-    on_qa, free_qa = one_way_consistency(invert_T(T), query, anchor, tolerance)
+    (share on the observed object surface, colour-weighted, see `one_way_consistency`) - w (share in
+    free space)."""
+    on_aq, free_aq = one_way_consistency(T, anchor, query, tolerance, colour_weight, colour_sigma)
+    on_qa, free_qa = one_way_consistency(invert_T(T), query, anchor, tolerance, colour_weight, colour_sigma)
     return 0.5 * ((on_aq - free_space_weight * free_aq) + (on_qa - free_space_weight * free_qa))
 
 
 def best_verified(Ts: np.ndarray, anchor: DepthEvidence, query: DepthEvidence, tolerance: float,
-                  free_space_weight: float) -> tuple[int, np.ndarray]:
+                  free_space_weight: float, colour_weight: float = 0.0,
+                  colour_sigma: float = 1.0) -> tuple[int, np.ndarray]:
     """Index of the best of S hypotheses (S, 4, 4) by `consistency_score`, and the (S,) scores."""
-    scores = np.array([consistency_score(T, anchor, query, tolerance, free_space_weight) for T in Ts])
+    scores = np.array([consistency_score(T, anchor, query, tolerance, free_space_weight, colour_weight, colour_sigma)
+                       for T in Ts])
     return int(np.argmax(scores)), scores
 
 
