@@ -191,7 +191,8 @@ def match_points(desc_a: np.ndarray, desc_q: np.ndarray, cloud_a, cloud_q, cfg: 
     if cfg.geometric.both_directions:
         jq, ja, scores_qa = nearest_neighbour_matches(desc_q, desc_a, cfg.geometric.max_dist, cfg.geometric.mutual)
         new = ~np.isin(ja * len(desc_q) + jq, ia * len(desc_q) + iq)  # pairs A -> Q did not find already
-        ia, iq, scores = np.concatenate([ia, ja[new]]), np.concatenate([iq, jq[new]]), np.concatenate([scores, scores_qa[new]])
+        ia, iq = np.concatenate([ia, ja[new]]), np.concatenate([iq, jq[new]])
+        scores = np.concatenate([scores, scores_qa[new]])
     matches = Matches(cloud_a.uv[ia], cloud_q.uv[iq], scores, cloud_a.points[ia], cloud_q.points[iq], cloud_a.voxel)
     return matches.top(cfg.geometric.max_matches)
 

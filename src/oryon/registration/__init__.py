@@ -38,12 +38,13 @@ class RegistrationConfig:
         threshold and verification tolerance are at least spacing_factor x s and the ICP distance twice that.
     verify: choose among the solver's `verify_hypotheses` best hypotheses by depth consistency
         (`oryon.registration.verify`): points within `verify_tolerance` mm of the observed surface count
-        for a pose, points in free space against it, with weight `free_space_weight`; with
-        `verify_colour_weight` > 0 a point on the surface counts by its colour agreement too, with
-        standardised colours `verify_colour_sigma` apart agreeing by exp(-1/2) (`oryon.registration.verify`). The 180-degree flips
-        of the `verify_flips` best hypotheses join the candidates; with `icp`, the `verify_refine` most
+        for a pose, points in free space against it, with weight `free_space_weight`; a point on the
+        surface counts by its colour agreement too, with weight `verify_colour_weight` (standardised
+        colours `verify_colour_sigma` apart agree by exp(-1/2)). The 180-degree flips of the
+        `verify_flips` best hypotheses join the candidates; with `icp`, the `verify_refine` most
         consistent candidates are refined by a short ICP (`verify_icp_iterations` on `verify_icp_points`
-        points per view) and scored again.
+        points per view) and scored again. Colour weight and sigma, flips, refined count and RANSAC
+        iterations were chosen on the validation split (README, `scripts/tune_shape_verify.sh`).
     pointdsc_weights: the released PointDSC (model_best.pkl with its config.json, or the unzipped
         `pretrained_models` folder); pointdsc_random_weights runs seeded random weights instead (checks
         only). PointDSC's own thresholds come from its config.json (metres); inlier_threshold only counts
