@@ -58,8 +58,33 @@ def test_matches_reference_outputs(seeded_net, case):
     np.testing.assert_allclose(out["features"][0].numpy(), ref[f"{case}_features"], atol=1e-5, rtol=0)
     np.testing.assert_allclose(out["confidence"][0].numpy(), ref[f"{case}_confidence"], atol=1e-5, rtol=0)
     np.testing.assert_array_equal(out["seeds"][0].numpy(), ref[f"{case}_seeds"])
+    if _neighbours_tie_in_fp32(seeded_net, out):
+        # Random weights make many features nearly equal: the chosen seed's k-th and (k+1)-th neighbours
+        # are then a tie that fp32 rounding breaks, and other CPUs (AVX512 vs AVX2 kernels) break it
+        # otherwise than the machine that made the reference. Both fits must then explain the data alike.
+        for key in ("initial_trans", "final_trans"):
+            ours, theirs = out[key][0].numpy(), ref[f"{case}_{key}"]
+            assert abs(_inlier_share(ours, src, tgt, seeded_net) - _inlier_share(theirs, src, tgt, seeded_net)) <= 0.02
+            assert np.allclose(ours[:3, :3] @ ours[:3, :3].T, np.eye(3), atol=1e-5)
+        return
     np.testing.assert_allclose(out["initial_trans"][0].numpy(), ref[f"{case}_initial_trans"], atol=1e-5, rtol=0)
     np.testing.assert_allclose(out["final_trans"][0].numpy(), ref[f"{case}_final_trans"], atol=1e-5, rtol=0)
+
+
+def _neighbours_tie_in_fp32(net, out) -> bool:
+    """Whether the k nearest neighbours (feature space) of the seed PointDSC kept are a tie at fp32's
+    resolution: the k-th and (k+1)-th distances less than 1e-6 apart."""
+    feats = torch.nn.functional.normalize(out["features"][0], p=2, dim=-1)
+    T = out["initial_trans"][0]
+    chosen = int(torch.argmin(torch.stack([(out["seed_trans"][0, i] - T).abs().max() for i in range(out["seeds"].shape[1])])))
+    dist = (2 - 2 * feats @ feats[out["seeds"][0, chosen]]).sort().values
+    k = min(net.cfg.k, len(feats) - 1)
+    return k + 1 < len(dist) and bool(dist[k + 1] - dist[k] < 1e-6)  # all neighbours taken: no tie
+
+
+def _inlier_share(T: np.ndarray, src: torch.Tensor, tgt: torch.Tensor, net) -> float:
+    moved = src.numpy() @ T[:3, :3].T + T[:3, 3]
+    return float((np.linalg.norm(moved - tgt.numpy(), axis=1) < net.cfg.inlier_threshold).mean())
 
 
 def _write_release(folder: Path, state: dict) -> Path:
