@@ -27,10 +27,11 @@ for s in 0 99; do
 done
 ev s99-visual-old-oracle bench99 --prior oracle $PAPER
 ev s99-visual-old-pred bench99 --prior predicted $PAPER
-ev s0-geo-noverify-oracle bench0 --prior oracle --set pipeline.registration.verify=false
-ev s0-fused-verify-oracle bench0 --prior oracle --set pipeline.matching.descriptor=fused
-ev s0-visual-verify-oracle bench0 --prior oracle --set pipeline.matching.descriptor=visual
-for s in 0 99; do  # ablation: verification by depth alone, no colour
-  ev s$s-nocolour-oracle bench$s --prior oracle --set pipeline.registration.verify_colour_weight=0
+for s in 0 99; do  # ablations, oracle masks
+  ev s$s-geo-noverify-oracle bench$s --prior oracle --set pipeline.registration.verify=false
+  ev s$s-fused-verify-oracle bench$s --prior oracle --set pipeline.matching.descriptor=fused
+  ev s$s-visual-verify-oracle bench$s --prior oracle --set pipeline.matching.descriptor=visual
+  ev s$s-paper-oracle bench$s --prior oracle $PAPER
+  ev s$s-nocolour-oracle bench$s --prior oracle --set pipeline.registration.verify_colour_weight=0  # depth alone
 done
 .venv/bin/oryon table $R/*/ --out $R/table.md
