@@ -34,4 +34,9 @@ for s in 0 99; do  # ablations, oracle masks
   ev s$s-paper-oracle bench$s --prior oracle $PAPER
   ev s$s-nocolour-oracle bench$s --prior oracle --set pipeline.registration.verify_colour_weight=0  # depth alone
 done
+for s in 0 99; do  # ablations, oracle masks, noisy depth
+  ev n$s-geo-noverify-oracle bench$s-noisy --prior oracle --set pipeline.registration.verify=false
+  ev n$s-nocolour-oracle bench$s-noisy --prior oracle --set pipeline.registration.verify_colour_weight=0
+  ev n$s-fused-verify-oracle bench$s-noisy --prior oracle --set pipeline.matching.descriptor=fused
+done
 .venv/bin/oryon table $R/*/ --out $R/table.md
