@@ -75,8 +75,7 @@ def _neighbours_tie_in_fp32(net, out) -> bool:
     """Whether the k nearest neighbours (feature space) of the seed PointDSC kept are a tie at fp32's
     resolution: the k-th and (k+1)-th distances less than 1e-6 apart."""
     feats = torch.nn.functional.normalize(out["features"][0], p=2, dim=-1)
-    T = out["initial_trans"][0]
-    chosen = int(torch.argmin(torch.stack([(out["seed_trans"][0, i] - T).abs().max() for i in range(out["seeds"].shape[1])])))
+    chosen = int((out["seed_trans"][0] - out["initial_trans"][0]).abs().flatten(1).max(1).values.argmin())
     dist = (2 - 2 * feats @ feats[out["seeds"][0, chosen]]).sort().values
     k = min(net.cfg.k, len(feats) - 1)
     return k + 1 < len(dist) and bool(dist[k + 1] - dist[k] < 1e-6)  # all neighbours taken: no tie

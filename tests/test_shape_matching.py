@@ -92,8 +92,11 @@ def _two_colour_card(T_aq: np.ndarray, gain: float = 1.0, offset: float = 0.0):
 
 def test_colour_verification_tells_a_pose_from_its_shape_twin_under_other_light():
     centre = np.array([0.0, 0.0, 500.0])
-    about_centre = lambda deg: make_T(axis_angle_to_R(np.array([0.0, 0, 1]), np.radians(deg)),  # noqa: E731
-                                      centre - axis_angle_to_R(np.array([0.0, 0, 1]), np.radians(deg)) @ centre)
+
+    def about_centre(deg: float) -> np.ndarray:  # a turn in the card's plane about its centre
+        R = axis_angle_to_R(np.array([0.0, 0, 1]), np.radians(deg))
+        return make_T(R, centre - R @ centre)
+
     T_gt = make_T(np.eye(3), np.array([20.0, -10, 0])) @ about_centre(30)
     twin = T_gt @ about_centre(180)  # the same card in the same place, its colours swapped
     evidence = []

@@ -14,6 +14,7 @@ so a change of light between the two scenes (gain and offset per channel) does n
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -45,13 +46,14 @@ class DepthEvidence:
     mask: np.ndarray
     colours: np.ndarray | None = None
 
-    def __post_init__(self) -> None:
-        self.point_colours = None
-        if self.colours is not None and len(self.points):
-            H, W = self.depth.shape
-            uv = np.rint(project(self.points, self.K)).astype(np.int64)
-            uv = np.clip(uv, 0, [W - 1, H - 1])
-            self.point_colours = self.colours[uv[:, 1], uv[:, 0]]
+    @cached_property
+    def point_colours(self) -> np.ndarray | None:
+        """(N, 3) standardised colours at the pixels the points come from (None without colours)."""
+        if self.colours is None or len(self.points) == 0:
+            return None
+        H, W = self.depth.shape
+        uv = np.clip(np.rint(project(self.points, self.K)).astype(np.int64), 0, [W - 1, H - 1])
+        return self.colours[uv[:, 1], uv[:, 0]]
 
 
 def one_way_consistency(T: np.ndarray, src: DepthEvidence, dst: DepthEvidence,
