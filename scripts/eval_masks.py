@@ -37,7 +37,7 @@ def main() -> None:
     pipe = OryonPipeline.from_pretrained(a.model)
     cache = Path(a.json).with_suffix(".probs.npz") if a.json else None
     probs = network_probabilities(pipe, ds, pairs, a.prompt, cache)
-    truth = ground_truth(ds, pairs)
+    truth = ground_truth(ds, pairs, a.prompt)
     rows = []
     print(markdown_header())
     for config in a.config or ["mask_refine=depth"]:

@@ -216,3 +216,22 @@ def test_joint_refinement_picks_the_object_the_other_view_also_shows(catalog_mod
     no_depth = View(query.rgb, np.zeros_like(query.depth), query.K)
     joint_a, joint_q = refine_pair((prob_a, prob_q), (views[0], no_depth), 0.5)
     assert np.array_equal(joint_q, prob_q > 0.5) and np.array_equal(joint_a, refine_mask(prob_a, views[0], 0.5))
+
+
+def test_joint_refinement_follows_the_colour_words_of_the_prompt(scene):
+    # the network is equally sure of the white mug and the (green glass) wine bottle beside it; the
+    # colour word of the prompt decides
+    from oryon.data.descriptions import colour_names
+
+    mug, bottle = scene.masks_visib[0], scene.masks_visib[1]
+    for word, target, other in (("white", mug, bottle), ("green", bottle, mug)):  # what their pixels are called
+        assert np.mean(colour_names(scene.rgb[target]) == word) > 0.3 and np.mean(colour_names(scene.rgb[other]) == word) < 0.1
+    prob = _blob_on(scene.masks_visib, [0.5, 0.5, 0.02])
+    views = (_view(scene), _view(scene))
+    for word, target, other in (("white", mug, bottle), ("green", bottle, mug)):
+        mask, _ = refine_pair((prob, prob), views, 0.3, prompt=f"{word} object")
+        assert mask_iou(mask, target) > 0.8 and mask_iou(mask, other) < 0.15, word
+    # with prompt_colour_weight 0 the prompt does not matter
+    off = MaskRefineConfig(prompt_colour_weight=0.0)
+    masks = [refine_pair((prob, prob), views, 0.3, off, prompt=f"{w} object")[0] for w in ("white", "green")]
+    assert np.array_equal(*masks)

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import cv2
+import torch
 import pytest
 
 import oryon
@@ -153,7 +154,24 @@ def test_train_resumes_from_the_saved_step(sig, dataset, trained, tmp_path):
     assert 0 < log["resumed_from_step"] < trained["steps"]  # continued from the saved step
     assert log["trained_with"] == trained["trained_with"]
     # and with the optimiser's state: Adam counted every step, not only those after the resume
-    import torch
-
     adam = torch.load(out / "last.ckpt", map_location="cpu", weights_only=True)["optimizer_states"][0]["state"]
     assert adam and {int(v["step"]) for v in adam.values()} == {trained["steps"]}
+
+
+def test_train_fine_tunes_from_a_checkpoint(dataset, trained, tmp_path):
+    # init_checkpoint starts fusion + decoder from a trained file (almost no learning rate: stays there)
+    from safetensors.torch import load_file
+
+    data, _ = dataset
+    _, cache = trained
+    still = ["--epochs", "1", "--set", "batch_size=1", "--set", "num_matches=16", "--set", f"cache_dir={cache}",
+             "--set", "optim.lr=1e-12", "--set", "optim.min_lr=0"]
+    start = tmp_path / "start"
+    assert main(["train", str(data), "--out", str(start), *still]) == 0
+    tuned, fresh = tmp_path / "tuned", tmp_path / "fresh"
+    assert main(["train", str(data), "--out", str(tuned), *still, "--set", "seed=1",
+                 "--set", f"init_checkpoint={start / 'oryon-lite.safetensors'}"]) == 0
+    assert main(["train", str(data), "--out", str(fresh), *still, "--set", "seed=1"]) == 0
+    ref, got, other = (load_file(str(d / "oryon-lite.safetensors")) for d in (start, tuned, fresh))
+    assert all(torch.allclose(ref[k], got[k], atol=1e-6) for k in ref)
+    assert not all(torch.allclose(ref[k], other[k], atol=1e-6) for k in ref)  # seed 1 alone starts elsewhere

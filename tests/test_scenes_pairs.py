@@ -10,8 +10,8 @@ from oryon.data import synth
 from oryon.data.bop import BopDataset
 from oryon.data.pairs import (Pair, gt_correspondences, load_pairs, pairs_path, reprojection_error, sample_pairs,
                               save_pairs)
-from oryon.data.scenes import (SynthConfig, _footprint, kelvin_to_rgb, place_objects, rectangles_overlap,
-                               sample_camera, scene_object_ids)
+from oryon.data.scenes import (SynthConfig, _footprint, add_same_category, float_objects, kelvin_to_rgb,
+                               place_objects, rectangles_overlap, sample_camera, scene_object_ids)
 from oryon.errors import OryonInputError
 from oryon.geometry import axis_angle_to_R, backproject, invert_T, make_T, relative_pose, transform_points
 
@@ -79,6 +79,41 @@ def test_scene_objects_cover_all_objects_deterministically():
     counts = np.bincount([o for s in scenes for o in s], minlength=21)[1:]
     assert counts.min() >= 2  # every object in at least two scenes, as pairs need
     assert scenes[3] != scene_object_ids(ids, 3, 6, cfg)
+
+
+def test_same_category_distractors_and_floating_objects():
+    categories = {1: "cup", 2: "cup", 3: "cup", 4: "bottle", 5: "bottle", 6: "plate", 7: None}
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        out = add_same_category([1, 6, 7], list(categories), categories, rng)
+        assert out[:3] == [1, 6, 7] and len(out) == 4 and categories[out[3]] == "cup"  # plates and None have no sibling
+    assert len(add_same_category([1, 4, 6], list(categories), categories, rng, count=2)) == 5
+    assert add_same_category([1, 2, 3], list(categories), categories, rng) == [1, 2, 3]  # no cup left
+
+    diameters = [150.0, 200.0, 90.0, 120.0]
+    poses = float_objects(np.random.default_rng(1), diameters, SynthConfig())
+    kept = [(d, T) for d, T in zip(diameters, poses) if T is not None]
+    assert len(kept) == 4
+    for a in range(4):
+        (d, T) = kept[a]
+        assert np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3)) and np.isclose(np.linalg.det(T[:3, :3]), 1)
+        for e, U in kept[a + 1:]:
+            assert np.linalg.norm(T[:3, 3] - U[:3, 3]) > (d + e) / 2  # bounding spheres apart
+    assert min(abs(T[2, 2]) for _, T in kept) < 0.99  # not all upright
+
+
+def test_synth_ingredients_leave_default_datasets_alone(dataset, models, tmp_path):
+    # settings added later are out of the fingerprint at their defaults: existing datasets stay valid
+    out, _ = dataset
+    fp = synth._fingerprint("train", 3, CFG, synth.AssetConfig(), models)
+    assert "same_category_prob" not in fp["config"] and fp == synth.read_json(out / "synth-train.json")
+    mixed = SynthConfig(**{**CFG.__dict__, "same_category_prob": 1.0, "floating_share": 1.0})
+    summary = synth.synthesize(tmp_path, "train", 4, seed=3, config=mixed, progress=False, models_from=models)
+    ds = BopDataset(tmp_path, "train")
+    metas = [synth.read_json(tmp_path / "train" / f"{s:06d}" / "scene_meta.json") for s in ds.scene_ids()]
+    assert summary["pairs"] == 4 and all(m["table"] == "backdrop" for m in metas)
+    up = [(invert_T(ds.camera(s, 0)["T_w2c"]) @ ann["T_m2c"])[2, 2] for s in ds.scene_ids() for ann in ds.gt(s, 0)]
+    assert min(up) < 0.9  # objects in any orientation, not upright on a table
 
 
 def test_synth_writes_bop_and_pairs(dataset):

@@ -28,6 +28,7 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from oryon.data.descriptions import colour_names, prompt_colour_words
 from oryon.data.view import View
 from oryon.settings import setting, validate_settings
 
@@ -71,6 +72,10 @@ class MaskRefineConfig:
         at this 3D distance (composite objects: a bowl with fruit).
     cover_weight: (joint) exponent of the share of the network's probability mass a hypothesis covers,
         so that a part (one fruit) does not win over its whole object on colour alone.
+    prompt_colour_weight: (joint) exponent of the share of a hypothesis's pixels whose colour word
+        (`colour_names`) is one the prompt names ("red and white mug": red or white pixels), in both
+        views; prompts without colour words leave the score as it is. Training-free, so it transfers
+        to objects the network never saw.
     """
 
     work_width: int = setting(320, ge=16)
@@ -96,6 +101,7 @@ class MaskRefineConfig:
     join_ratio: float = setting(0.75, ge=0.0, le=1.0)
     cluster_mm: float = setting(80.0, ge=0.0)
     cover_weight: float = setting(0.5, ge=0.0)
+    prompt_colour_weight: float = setting(0.25, ge=0.0)
 
     def __post_init__(self) -> None:
         validate_settings(self)
@@ -373,9 +379,17 @@ def candidate_objects(mean: np.ndarray, objects: np.ndarray, graph, cfg: MaskRef
     return [_component(graph, objects & (mean >= cfg.join_ratio * mean[seed]), seed) for seed in ids[: cfg.joint_candidates]]
 
 
+def named_colour_share(rgb: np.ndarray, words: set[str]) -> float:
+    """Share of (N, 3) uint8 pixels whose colour word is in `words` (at least 0.02: one word that
+    lighting renamed must not veto an object)."""
+    if len(rgb) == 0:
+        return 0.02
+    return max(float(np.isin(colour_names(rgb), list(words)).mean()), 0.02)
+
+
 def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, np.ndarray],
-                 segments: tuple[Segments, Segments], threshold: float, cfg: MaskRefineConfig
-                 ) -> tuple[np.ndarray, np.ndarray]:
+                 segments: tuple[Segments, Segments], threshold: float, cfg: MaskRefineConfig,
+                 prompt: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Object masks of both views at work resolution, choosing the object jointly.
 
     probs, rgbs: (h, w) probabilities and (h, w, 3) uint8 images of each view; segments: theirs.
@@ -384,7 +398,8 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     p_a p_q colour^colour_weight size^size_weight (cover_a cover_q)^cover_weight, with p the mean
     probability, colour the Bhattacharyya coefficient of the colour histograms, size the ratio of the
     largest 3D extents and cover the share of the view's probability mass (over pixels of probability
-    >= cfg.joint_min_prob) inside the hypothesis.
+    >= cfg.joint_min_prob) inside the hypothesis; times (named_a named_q)^prompt_colour_weight, with
+    named the share of the hypothesis's pixels of a colour the prompt names (`named_colour_share`).
     A view without hypotheses falls back to `select_segments` in both views.
     """
     stats = [_segment_stats(p, s, threshold, cfg) for p, s in zip(probs, segments)]
@@ -397,6 +412,7 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
         hyps.append(h)
     if any(len(h) == 0 for h in hyps):
         return tuple(select_segments(p, s, threshold, cfg) for p, s in zip(probs, segments))
+    words = prompt_colour_words(prompt) if prompt and cfg.prompt_colour_weight > 0 else set()
     described = []
     for prob, rgb, s, hs in zip(probs, rgbs, segments, hyps):
         pixels = [(s.labels >= 0) & keep[np.maximum(s.labels, 0)] for keep in hs]
@@ -404,12 +420,14 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
         described.append((np.array([prob[m].mean() for m in pixels]),
                           np.array([colour_histogram(rgb[m]) for m in pixels]),
                           np.array([max(principal_extents(s.points[m])[0], 1e-3) for m in pixels]),
-                          np.array([max(float(prob[m].sum()) / mass, 0.01) for m in pixels])))
-    (p_a, h_a, e_a, c_a), (p_q, h_q, e_q, c_q) = described
+                          np.array([max(float(prob[m].sum()) / mass, 0.01) for m in pixels]),
+                          np.array([named_colour_share(rgb[m], words) if words else 1.0 for m in pixels])))
+    (p_a, h_a, e_a, c_a, n_a), (p_q, h_q, e_q, c_q, n_q) = described
     colour = np.sqrt(h_a[:, None] * h_q[None]).sum(-1)  # Bhattacharyya coefficient (ka, kq)
     size = np.minimum(e_a[:, None], e_q[None]) / np.maximum(e_a[:, None], e_q[None])
     score = (p_a[:, None] * p_q[None] * colour ** cfg.colour_weight * size ** cfg.size_weight
-             * (c_a[:, None] * c_q[None]) ** cfg.cover_weight)
+             * (c_a[:, None] * c_q[None]) ** cfg.cover_weight
+             * (n_a[:, None] * n_q[None]) ** cfg.prompt_colour_weight)
     ia, iq = np.unravel_index(int(np.argmax(score)), score.shape)
     return tuple(_with_border(h[i], prob > threshold, s, st[1], cfg)
                  for st, h, i, prob, s in zip(stats, hyps, (ia, iq), probs, segments))
@@ -436,15 +454,16 @@ def _full_size(mask: np.ndarray, view: View) -> np.ndarray:
 
 
 def refine_pair(probs: tuple[np.ndarray, np.ndarray], views: tuple[View, View], threshold: float,
-                cfg: MaskRefineConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+                cfg: MaskRefineConfig | None = None, prompt: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Jointly refined (H, W) bool masks of anchor and query (`mask_refine=joint`, see the module doc).
 
     probs: (h, w) object probabilities of each view at any resolution covering the whole image.
+    prompt: the text prompt, whose colour words count with cfg.prompt_colour_weight.
     """
     cfg = cfg or MaskRefineConfig()
     work = [_work_resolution(p, v, cfg) for p, v in zip(probs, views)]
     segments = tuple(rgbd_segments(depth, K, cfg) for depth, K, _, _ in work)
-    masks = select_joint((work[0][3], work[1][3]), (work[0][2], work[1][2]), segments, threshold, cfg)
+    masks = select_joint((work[0][3], work[1][3]), (work[0][2], work[1][2]), segments, threshold, cfg, prompt)
     return _full_size(masks[0], views[0]), _full_size(masks[1], views[1])
 
 

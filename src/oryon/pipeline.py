@@ -203,19 +203,21 @@ class OryonPipeline:
 
     def predict_masks(self, anchor: View, query: View, prompt: str) -> tuple[np.ndarray, np.ndarray]:
         """Predicted (H, W) bool object masks in both images (the `predicted` prior for any method)."""
-        return self.pair_masks(*self.predict_probabilities(anchor, query, prompt), anchor, query)
+        return self.pair_masks(*self.predict_probabilities(anchor, query, prompt), anchor, query, prompt)
 
     def predict_probabilities(self, anchor: View, query: View, prompt: str) -> tuple[np.ndarray, np.ndarray]:
         """The network's object probabilities in 0..1, (h, w) float32 on its output grid, in both images."""
         net, _ = self._network(anchor, query, prompt)
         return net["prob_a"], net["prob_q"]
 
-    def pair_masks(self, prob_a: np.ndarray, prob_q: np.ndarray, anchor: View, query: View
-                   ) -> tuple[np.ndarray, np.ndarray]:
+    def pair_masks(self, prob_a: np.ndarray, prob_q: np.ndarray, anchor: View, query: View,
+                   prompt: str | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(H, W) bool object masks of both views from the network's (h, w) probabilities, as
-        cfg.mask_refine says: each view on its own (none, depth) or both together (joint)."""
+        cfg.mask_refine says: each view on its own (none, depth) or both together (joint, which also
+        reads the prompt's colour words)."""
         if self.cfg.mask_refine == "joint":
-            return refine_pair((prob_a, prob_q), (anchor, query), self.cfg.mask_threshold, self.cfg.mask_refinement)
+            return refine_pair((prob_a, prob_q), (anchor, query), self.cfg.mask_threshold, self.cfg.mask_refinement,
+                               prompt)
         return self.image_mask(prob_a, anchor), self.image_mask(prob_q, query)
 
     def image_mask(self, prob: np.ndarray, view: View) -> np.ndarray:
@@ -244,7 +246,7 @@ class OryonPipeline:
             net, timings["network"] = self._network(anchor, query, prompt)
         if masks is None:
             t0 = time.perf_counter()
-            mask_a, mask_q = self.pair_masks(net["prob_a"], net["prob_q"], anchor, query)
+            mask_a, mask_q = self.pair_masks(net["prob_a"], net["prob_q"], anchor, query, prompt)
             if self.cfg.mask_refine != "none":
                 timings["mask_refine"] = time.perf_counter() - t0
         else:

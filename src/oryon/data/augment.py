@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from oryon.data.descriptions import COLOUR_WORDS, colour_name
+from oryon.data.descriptions import COLOUR_WORDS, colour_name, colour_names
 from oryon.settings import setting, validate_settings
 
 # a typical RGB of each colour word (inside its `colour_name` band)
@@ -64,8 +64,8 @@ def recolour_prompt(prompt: str, degrees: float, pixels: np.ndarray | None = Non
     mapping = {}
     if pixels is not None and len(pixels):
         pixels = np.asarray(pixels, np.uint8).reshape(-1, 1, 3)
-        before = np.array([colour_name(c) for c in pixels[:, 0]])
-        after = np.array([colour_name(c) for c in rotate_hue(pixels, degrees)[:, 0]])
+        before = colour_names(pixels[:, 0])
+        after = colour_names(rotate_hue(pixels, degrees)[:, 0])
         for word in set(before):
             names, counts = np.unique(after[before == word], return_counts=True)
             mapping[word] = str(names[np.argmax(counts)])

@@ -1,8 +1,8 @@
 """Words for prompts: an object's colour names (from its surface colours) and its text description."""
 from __future__ import annotations
 
-import colorsys
 import hashlib
+import re
 
 import numpy as np
 
@@ -11,28 +11,37 @@ COLOUR_WORDS = ["white", "black", "grey", "red", "orange", "yellow", "green", "b
 
 
 
+def prompt_colour_words(prompt: str) -> set[str]:
+    """The colour words a prompt names ("red and white small mug" -> {"red", "white"})."""
+    return {w for w in re.findall(r"[a-z]+", prompt.lower()) if w in COLOUR_WORDS}
+
+
+def colour_names(rgb: np.ndarray) -> np.ndarray:
+    """Basic colour words of (N, 3) uint8 RGB colours (HSV rules) -> (N,) str array."""
+    c = np.asarray(rgb, dtype=np.float64).reshape(-1, 3) / 255.0
+    v, lo = c.max(1), c.min(1)
+    s = np.where(v > 0, (v - lo) / np.where(v > 0, v, 1), 0.0)
+    span = np.where(v > lo, v - lo, 1.0)
+    r, g, b = ((v - c[:, k]) / span for k in range(3))
+    h = np.where(c[:, 0] == v, b - g, np.where(c[:, 1] == v, 2.0 + r - b, 4.0 + g - r))
+    h = np.where(v > lo, (h / 6.0) % 1.0, 0.0) * 360
+    hue_bands = np.array([12, 40, 70, 165, 255, 290, 340, 361])
+    hue_words = np.array(["red", "orange", "yellow", "green", "blue", "purple", "pink", "red"])
+    words = hue_words[np.minimum(np.searchsorted(hue_bands, h, side="right"), len(hue_bands) - 1)]
+    words = np.where((10 <= h) & (h < 45) & (v < 0.6), "brown", words)
+    words = np.where((15 <= h) & (h < 70) & (s < 0.35) & (v > 0.7), "beige", words)
+    words = np.where(s < 0.15, np.where(v > 0.78, "white", "grey"), words)
+    return np.where(v < 0.18, "black", words).astype(str)
+
+
 def colour_name(rgb: np.ndarray) -> str:
-    """Basic colour word of one (3,) uint8 RGB colour (HSV rules)."""
-    h, s, v = colorsys.rgb_to_hsv(*(np.asarray(rgb, dtype=np.float64) / 255.0))
-    h *= 360
-    if v < 0.18:
-        return "black"
-    if s < 0.15:
-        return "white" if v > 0.78 else "grey"
-    if 15 <= h < 70 and s < 0.35 and v > 0.7:
-        return "beige"
-    if 10 <= h < 45 and v < 0.6:
-        return "brown"
-    for hi, name in ((12, "red"), (40, "orange"), (70, "yellow"), (165, "green"), (255, "blue"), (290, "purple"),
-                     (340, "pink"), (361, "red")):
-        if h < hi:
-            return name
-    return "red"
+    """Basic colour word of one (3,) uint8 RGB colour (see `colour_names`)."""
+    return str(colour_names(np.asarray(rgb)[None])[0])
 
 
 def dominant_colours(colours: np.ndarray, min_share: float = 0.2, k: int = 2) -> list[str]:
     """Up to k colour words covering at least `min_share` of (N, 3) surface colour samples."""
-    names = [colour_name(c) for c in colours]
+    names = colour_names(colours)
     words, counts = np.unique(names, return_counts=True)
     order = np.argsort(-counts, kind="stable")
     top = [words[i] for i in order if counts[i] >= min_share * len(names)][:k]

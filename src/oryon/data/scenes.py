@@ -49,6 +49,9 @@ class SynthConfig:
     min_matches_test: int = setting(0, ge=0)
     min_visib_fract: float = setting(0.3, ge=0.0, le=1.0)
     min_px_visib: int = setting(300, ge=0)              # at 640 x 480, scaled with the image area
+    # training data only: distractors the prompt must tell apart, and ShapeNet6D-like images
+    same_category_prob: float = setting(0.0, ge=0.0, le=1.0)  # a scene adds a same-category sibling of its objects
+    floating_share: float = setting(0.0, ge=0.0, le=1.0)      # scenes of objects floating in any orientation, no table
 
     def __post_init__(self) -> None:
         validate_settings(self)
@@ -141,6 +144,21 @@ def _quad(corners: np.ndarray, texture: np.ndarray, tile_mm: float) -> trimesh.T
                            process=False)
 
 
+def build_backdrop(rng: np.random.Generator, cfg: SynthConfig) -> tuple[list[trimesh.Trimesh], str]:
+    """Walls and floor of a box around the origin, each with its own random texture (the random
+    backgrounds of ShapeNet6D-style images), 2.2 to 3 times the largest camera distance away; open at the
+    top, where the key light is."""
+    h = rng.uniform(2.2, 3.0) * cfg.cam_distance_mm[1]
+    makers = [wood_texture, stone_texture, cloth_texture, paint_texture]
+    c = np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
+    faces = [np.c_[c, np.full(4, -h)]]  # the floor, facing up
+    for i in range(4):  # walls face the centre
+        p, q = c[i], c[(i + 1) % 4]
+        faces.append(np.array([[*q, -h], [*p, -h], [*p, h], [*q, h]]))
+    meshes = [_quad(f, makers[rng.integers(len(makers))](rng, 256), rng.uniform(200, 1200)) for f in faces]
+    return meshes, "backdrop"
+
+
 def build_room(rng: np.random.Generator, cfg: SynthConfig) -> tuple[list[trimesh.Trimesh], str]:
     """Table (textured top + plain sides), floor and four walls, in world coordinates (mm)."""
     kind = list(TABLE_TEXTURES)[rng.integers(len(TABLE_TEXTURES))]
@@ -198,6 +216,26 @@ def place_objects(rng: np.random.Generator, sizes: list[np.ndarray], cfg: SynthC
             if not any(rectangles_overlap(fp, other, cfg.min_gap_mm) for other in placed):
                 placed.append(fp)
                 pose = make_T(axis_angle_to_R([0, 0, 1], yaw), [centre[0], centre[1], size[2] / 2])
+                break
+        out.append(pose)
+    return out
+
+
+def float_objects(rng: np.random.Generator, diameters: list[float], cfg: SynthConfig, tries: int = 200
+                  ) -> list[np.ndarray | None]:
+    """Poses T_m2w of objects in any orientation around the origin, within cfg.layout_radius_mm, their
+    bounding spheres apart by cfg.min_gap_mm; objects that do not fit after `tries` get None."""
+    from scipy.spatial.transform import Rotation
+
+    placed: list[tuple[np.ndarray, float]] = []
+    out = []
+    for d in diameters:
+        pose = None
+        for _ in range(tries):
+            centre = cfg.layout_radius_mm * rng.uniform(-1, 1, 3) * np.array([1.0, 1.0, 0.5])
+            if all(np.linalg.norm(centre - c) > (d + e) / 2 + cfg.min_gap_mm for c, e in placed):
+                placed.append((centre, d))
+                pose = make_T(Rotation.random(random_state=rng).as_matrix(), centre)
                 break
         out.append(pose)
     return out
@@ -290,18 +328,24 @@ class SceneSpec:
     T_w2c: list[np.ndarray]
 
 
-def sample_scene(rng: np.random.Generator, obj_ids: list[int], models_info: dict[int, dict], cfg: SynthConfig
-                 ) -> SceneSpec:
+def sample_scene(rng: np.random.Generator, obj_ids: list[int], models_info: dict[int, dict], cfg: SynthConfig,
+                 floating: bool = False) -> SceneSpec:
+    """A tabletop scene of `obj_ids`, or with `floating` the objects in any orientation inside a box of
+    random textures (ShapeNet6D-like: objects over random backgrounds)."""
     sizes = [np.array([models_info[i]["size_x"], models_info[i]["size_y"], models_info[i]["size_z"]]) for i in obj_ids]
     order = np.argsort([-np.prod(s[:2]) for s in sizes])  # big footprints first: fewer rejections
-    poses = dict(zip(order, place_objects(rng, [sizes[i] for i in order], cfg)))
+    if floating:
+        placed = float_objects(rng, [float(np.linalg.norm(sizes[i])) for i in order], cfg)
+    else:
+        placed = place_objects(rng, [sizes[i] for i in order], cfg)
+    poses = dict(zip(order, placed))
     kept = [i for i in range(len(obj_ids)) if poses[i] is not None]
     ids, T_m2w = [obj_ids[i] for i in kept], [poses[i] for i in kept]
-    room, table = build_room(rng, cfg)
+    room, table = build_backdrop(rng, cfg) if floating else build_room(rng, cfg)
     lighting = sample_lighting(rng)
     f = rng.uniform(*cfg.focal_px) * cfg.width / 640.0
     K = make_K(f, f, (cfg.width - 1) / 2 + rng.normal(0, 2), (cfg.height - 1) / 2 + rng.normal(0, 2))
-    centre = np.mean([T[:3, 3] for T in T_m2w], axis=0) * np.array([1, 1, 0])
+    centre = np.mean([T[:3, 3] for T in T_m2w], axis=0) * np.array([1, 1, 1 if floating else 0])
     az0 = rng.uniform(0, 2 * np.pi)
     tan_half_fov = (min(cfg.width, cfg.height) / 2) / f
     cams = []
@@ -338,6 +382,21 @@ def render_scene(spec: SceneSpec, models: dict[int, object], depth_models: dict[
             depth = add_depth_noise(rng, depth, cfg)
         views.append(SceneView(rgb, depth, spec.K, T_w2c, gts, masks, visib))
     return views
+
+
+def add_same_category(ids: list[int], pool: list[int], categories: dict[int, str], rng: np.random.Generator,
+                      count: int = 2) -> list[int]:
+    """`ids` plus, for up to `count` of its objects, another object of the same category from `pool`
+    (one not in the scene yet): distractors that only the prompt's colour and shape words tell apart."""
+    out = list(ids)
+    for i in rng.permutation(ids).tolist():
+        if count == 0:
+            break
+        siblings = [j for j in pool if categories.get(j) == categories.get(i) and j not in out]
+        if categories.get(i) and siblings:
+            out.append(int(siblings[rng.integers(len(siblings))]))
+            count -= 1
+    return out
 
 
 def scene_object_ids(obj_ids: list[int], scene_id: int, seed: int, cfg: SynthConfig) -> list[int]:

@@ -29,7 +29,7 @@ from oryon.data.images import write_depth, write_image_atomic, write_mask
 from oryon.data.meshes import load_render_model
 from oryon.data.pairs import load_pairs, pair_summary, pairs_path, sample_pairs, save_pairs
 from oryon.data.rendering import Renderer
-from oryon.data.scenes import SynthConfig, render_scene, sample_scene, scene_object_ids
+from oryon.data.scenes import SynthConfig, add_same_category, render_scene, sample_scene, scene_object_ids
 from oryon.errors import OryonInputError
 from oryon.io import check_output_dir, files_digest, read_json, write_json_atomic
 
@@ -38,6 +38,7 @@ SPLITS = ("train", "val", "test")
 # every scene's random stream depends on the split name), so thresholds are never chosen on test objects.
 OBJECT_SPLIT = {"train": "train", "val": "train", "test": "test"}
 DEPTH_SCALE = 0.1  # mm per depth PNG unit
+LATER_SETTINGS = {"same_category_prob": 0.0, "floating_share": 0.0}  # SynthConfig fields and their defaults
 
 
 def scene_rng(seed: int, split: str, scene_id: int) -> np.random.Generator:
@@ -103,7 +104,13 @@ def render_split_scenes(out_dir: Path, split: str, scene_ids, seed: int, config:
         tmp = final.with_name(f".tmp-{final.name}")
         shutil.rmtree(tmp, ignore_errors=True)  # left over from an interrupted run
         rng = scene_rng(seed, split, sid)
-        spec = sample_scene(rng, scene_object_ids(split_ids, sid, seed, config), models_info, config)
+        ids, floating = scene_object_ids(split_ids, sid, seed, config), False
+        if config.same_category_prob > 0 or config.floating_share > 0:  # own stream: other scenes stay as they were
+            extra = np.random.default_rng([seed, zlib.crc32(split.encode()), sid, 31])
+            if extra.random() < config.same_category_prob:
+                ids = add_same_category(ids, split_ids, {i: objects[i].get("category") for i in split_ids}, extra)
+            floating = bool(extra.random() < config.floating_share)
+        spec = sample_scene(rng, ids, models_info, config, floating)
         render_models, bop_models = store.load(spec.obj_ids)
         t = time.perf_counter()
         views = render_scene(spec, render_models, bop_models, config, rng, renderer)
@@ -129,7 +136,9 @@ def _fingerprint(split: str, seed: int, config: SynthConfig, asset_config: Asset
         if not (src / "objects.json").is_file():
             raise OryonInputError(f"{src} is not a models folder (no objects.json): make one with `oryon add-object`")
         models = {"folder": files_digest([src / "objects.json", src / "models_info.json"])}
-    return json.loads(json.dumps({"split": split, "seed": seed, "config": asdict(config), "models": models}))
+    # settings added after datasets were made count only when set, so those datasets stay valid
+    settings = {k: v for k, v in asdict(config).items() if not (k in LATER_SETTINGS and v == LATER_SETTINGS[k])}
+    return json.loads(json.dumps({"split": split, "seed": seed, "config": settings, "models": models}))
 
 
 def _claim_folder(out_dir: Path, split: str, fingerprint: dict, restart: bool) -> None:

@@ -58,12 +58,13 @@ def network_probabilities(pipe, ds: BopDataset, pairs: list[Pair], variant: str 
     return probs
 
 
-def ground_truth(ds: BopDataset, pairs: list[Pair]) -> list[tuple]:
-    """(view, visible GT mask, other objects' visible masks) of every anchor and query, flattened."""
+def ground_truth(ds: BopDataset, pairs: list[Pair], variant: str = "full") -> list[tuple]:
+    """(view, visible GT mask, other objects' visible masks, prompt) of every anchor and query, flattened."""
     out = []
     for p in pairs:
+        prompt = pair_prompt(p.prompt, ds.objects.get(p.obj_id, {}), variant)
         for s, i, g in ((p.scene_a, p.im_a, p.gt_idx_a), (p.scene_q, p.im_q, p.gt_idx_q)):
-            out.append((ds.view(s, i), ds.mask_visib(s, i, g), other_visible_masks(ds, s, i, g)))
+            out.append((ds.view(s, i), ds.mask_visib(s, i, g), other_visible_masks(ds, s, i, g), prompt))
     return out
 
 
@@ -73,11 +74,11 @@ def score_masks(pipe, probs: list[np.ndarray], truth: list[tuple], overrides: li
     pipe.cfg = apply_overrides(PipelineConfig(), overrides)
     t0 = time.perf_counter()
     masks = [m for i in range(0, len(truth), 2)  # anchor and query of a pair together (joint needs both)
-             for m in pipe.pair_masks(probs[i], probs[i + 1], truth[i][0], truth[i + 1][0])]
+             for m in pipe.pair_masks(probs[i], probs[i + 1], truth[i][0], truth[i + 1][0], truth[i][3])]
     seconds = (time.perf_counter() - t0) / max(len(truth) // 2, 1)
-    outcomes = [mask_outcome(m, gt, others) for m, (_, gt, others) in zip(masks, truth)]
+    outcomes = [mask_outcome(m, gt, others) for m, (_, gt, others, _) in zip(masks, truth)]
     row = {"setting": " ".join(overrides) or "default",
-           "mIoU": 100 * float(np.mean([mask_iou(m, gt) for m, (_, gt, _) in zip(masks, truth)]))}
+           "mIoU": 100 * float(np.mean([mask_iou(m, gt) for m, (_, gt, _, _) in zip(masks, truth)]))}
     row.update({name: sum(o["outcome"] == name for o in outcomes) for name in MASK_OUTCOMES})
     for place in ("other object", "background"):
         row[f"miss on {place}"] = sum(o["outcome"] == "miss" and o["on"] == place for o in outcomes)

@@ -64,6 +64,7 @@ class TrainConfig:
     clip_weights: str | None = None
     swin_weights: str | None = None
     catseg_weights: str | None = None
+    init_checkpoint: str | None = None  # fine-tune: fusion + decoder start from this Oryon checkpoint (file or "oryon-lite")
     optim: OptimConfig = field(default_factory=OptimConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
@@ -123,7 +124,7 @@ def train(data_root: str | Path, out_dir: str | Path, cfg: TrainConfig | None = 
     from oryon.model import EncoderWeights
 
     weights = EncoderWeights(clip=cfg.clip_weights, swin=cfg.swin_weights, catseg=cfg.catseg_weights)
-    model = create_model(cfg.preset, encoder_weights=weights)
+    model = create_model(cfg.preset, cfg.init_checkpoint, encoder_weights=weights)
     # the fingerprint ties cached features to the encoder weights and to this dataset split
     cache = FeatureCache(cfg.cache_dir or out / "cache", model.cfg.encoder,
                          weights=f"{cfg.preset} {weights} {Path(data_root).resolve()} {split}")
