@@ -1,9 +1,12 @@
 """Time per pair of the default (shape matching, mask refinement) against the paper's setting.
 
 Both pipelines run on the same pairs, interleaved pair by pair in one process, so a busy machine slows
-both alike; the network's masks (predicted prior) are used, as a user's `oryon estimate` would.
+both alike. `--prior predicted` (default) uses the network's masks, as a user's `oryon estimate` would,
+and adds a third row: the paper's matching and registration on the default (refined) masks, which
+isolates the cost of the matcher from that of mask refinement. `--prior oracle` gives the GT masks, as
+the oracle rows of an evaluation do (the default then needs no network at all).
 
-    .venv/bin/python scripts/bench_pipeline_cost.py data/bench --pairs 30
+    .venv/bin/python scripts/bench_pipeline_cost.py data/bench --pairs 30 [--prior oracle]
 """
 from __future__ import annotations
 
@@ -16,8 +19,9 @@ from oryon.data.bop import BopDataset
 from oryon.data.pairs import load_pairs, pairs_path
 from oryon.pipeline import OryonPipeline
 
-PAPER = ["matching.descriptor=visual", "registration.verify=false", "registration.icp=false",
-         "registration.solver=spectral", "mask_refine=none"]
+PAPER_MATCHING = ["matching.descriptor=visual", "registration.verify=false", "registration.icp=false",
+                  "registration.solver=spectral"]
+PAPER = PAPER_MATCHING + ["mask_refine=none"]
 
 
 def main() -> None:
@@ -25,28 +29,39 @@ def main() -> None:
     ap.add_argument("data")
     ap.add_argument("--split", default="test")
     ap.add_argument("--pairs", type=int, default=30)
+    ap.add_argument("--prior", choices=["predicted", "oracle"], default="predicted")
     a = ap.parse_args()
     ds = BopDataset(a.data, a.split)
     pairs = load_pairs(pairs_path(a.data, a.split))[: a.pairs]
     pipes = {"paper setting": OryonPipeline.from_pretrained("lite", overrides=PAPER),
              "default": OryonPipeline.from_pretrained("lite")}
+    if a.prior == "predicted":
+        pipes["paper matching, default masks"] = OryonPipeline.from_pretrained("lite", overrides=PAPER_MATCHING)
+
+    def masks(p):
+        if a.prior == "predicted":
+            return None
+        return ds.mask_visib(p.scene_a, p.im_a, p.gt_idx_a), ds.mask_visib(p.scene_q, p.im_q, p.gt_idx_q)
+
     stages: dict[str, dict[str, list[float]]] = {k: {} for k in pipes}
     totals: dict[str, list[float]] = {k: [] for k in pipes}
     first = pairs[0]
     for pipe in pipes.values():  # warm-up: lazy imports (Open3D, faiss), first-call allocations
-        pipe(ds.view(first.scene_a, first.im_a), ds.view(first.scene_q, first.im_q), first.prompt)
+        pipe(ds.view(first.scene_a, first.im_a), ds.view(first.scene_q, first.im_q), first.prompt, masks(first))
     for p in pairs:
         views = ds.view(p.scene_a, p.im_a), ds.view(p.scene_q, p.im_q)
         for name, pipe in pipes.items():
             t0 = time.perf_counter()
-            result = pipe(*views, p.prompt)
+            result = pipe(*views, p.prompt, masks(p))
             totals[name].append(time.perf_counter() - t0)
             for k, v in result.timings.items():
                 stages[name].setdefault(k, []).append(v)
     for name in pipes:
         per_stage = ", ".join(f"{k} {np.sum(v) / len(pairs):.3f}" for k, v in stages[name].items())
-        print(f"{name:14s} {np.mean(totals[name]):.3f} s/pair ({per_stage})")
-    print(f"ratio default / paper setting: {np.mean(totals['default']) / np.mean(totals['paper setting']):.2f}")
+        print(f"{name:30s} {np.mean(totals[name]):.3f} s/pair ({per_stage})")
+    for base in pipes:
+        if base != "default":
+            print(f"ratio default / {base}: {np.mean(totals['default']) / np.mean(totals[base]):.2f}")
 
 
 if __name__ == "__main__":
