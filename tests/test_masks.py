@@ -136,14 +136,18 @@ def test_pipeline_applies_refinement_to_predicted_masks(scene):
     """predict_masks (the prior of every method) and __call__ return the refined network mask."""
     from oryon.pipeline import OryonPipeline
 
-    pipe = OryonPipeline.from_pretrained("lite")  # mask_refine=depth by default
+    pipe = OryonPipeline.from_pretrained("lite")  # mask_refine=joint by default
     view = _view(scene)
     prob, _ = pipe.predict_probabilities(view, view, "wine bottle")
-    expected = refine_mask(prob, view, pipe.cfg.mask_threshold, pipe.cfg.mask_refinement)
+    expected = refine_pair((prob, prob), (view, view), pipe.cfg.mask_threshold, pipe.cfg.mask_refinement,
+                           "wine bottle")
     mask_a, mask_q = pipe.predict_masks(view, view, "wine bottle")
-    assert np.array_equal(mask_a, expected) and np.array_equal(mask_q, expected)
+    assert np.array_equal(mask_a, expected[0]) and np.array_equal(mask_q, expected[1])
     result = pipe(view, view, "wine bottle")
-    assert np.array_equal(result.mask_a, expected) and "mask_refine" in result.timings
+    assert np.array_equal(result.mask_a, expected[0]) and "mask_refine" in result.timings
+    each = OryonPipeline(pipe.model, PipelineConfig(mask_refine="depth"))  # each view on its own
+    alone = refine_mask(prob, view, each.cfg.mask_threshold, each.cfg.mask_refinement)
+    assert all(np.array_equal(m, alone) for m in each.predict_masks(view, view, "wine bottle"))
     plain = OryonPipeline(pipe.model, PipelineConfig(mask_refine="none"))  # the thresholded network mask
     H, W = scene.depth.shape
     thresholded = cv2.resize(prob, (W, H), interpolation=cv2.INTER_LINEAR) > plain.cfg.mask_threshold
