@@ -379,12 +379,10 @@ def candidate_objects(mean: np.ndarray, objects: np.ndarray, graph, cfg: MaskRef
     return [_component(graph, objects & (mean >= cfg.join_ratio * mean[seed]), seed) for seed in ids[: cfg.joint_candidates]]
 
 
-def named_colour_share(rgb: np.ndarray, words: set[str]) -> float:
-    """Share of (N, 3) uint8 pixels whose colour word is in `words` (at least 0.02: one word that
-    lighting renamed must not veto an object)."""
-    if len(rgb) == 0:
-        return 0.02
-    return max(float(np.isin(colour_names(rgb), list(words)).mean()), 0.02)
+def named_colour_share(named: np.ndarray, mask: np.ndarray) -> float:
+    """Share of the (h, w) bool `mask`'s pixels that are `named` ((h, w) bool: of a colour the prompt
+    says), at least 0.02: one word that lighting renamed must not veto an object."""
+    return max(float(named[mask].mean()) if mask.any() else 0.0, 0.02)
 
 
 def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, np.ndarray],
@@ -417,11 +415,12 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     for prob, rgb, s, hs in zip(probs, rgbs, segments, hyps):
         pixels = [(s.labels >= 0) & keep[np.maximum(s.labels, 0)] for keep in hs]
         mass = max(float(prob[prob >= cfg.joint_min_prob].sum()), 1e-6)
+        named = np.isin(colour_names(rgb), list(words)).reshape(rgb.shape[:2]) if words else None
         described.append((np.array([prob[m].mean() for m in pixels]),
                           np.array([colour_histogram(rgb[m]) for m in pixels]),
                           np.array([max(principal_extents(s.points[m])[0], 1e-3) for m in pixels]),
                           np.array([max(float(prob[m].sum()) / mass, 0.01) for m in pixels]),
-                          np.array([named_colour_share(rgb[m], words) if words else 1.0 for m in pixels])))
+                          np.array([named_colour_share(named, m) if words else 1.0 for m in pixels])))
     (p_a, h_a, e_a, c_a, n_a), (p_q, h_q, e_q, c_q, n_q) = described
     colour = np.sqrt(h_a[:, None] * h_q[None]).sum(-1)  # Bhattacharyya coefficient (ka, kq)
     size = np.minimum(e_a[:, None], e_q[None]) / np.maximum(e_a[:, None], e_q[None])

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from oryon.data.descriptions import COLOUR_WORDS, colour_name, colour_names
+from oryon.data.descriptions import COLOUR_WORD, colour_name, colour_names
 from oryon.settings import setting, validate_settings
 
 # a typical RGB of each colour word (inside its `colour_name` band)
@@ -22,7 +22,6 @@ REFERENCE_RGB = {"white": (235, 235, 235), "black": (20, 20, 20), "grey": (128, 
                  "orange": (230, 120, 20), "yellow": (230, 210, 30), "green": (40, 170, 50), "blue": (30, 70, 200),
                  "purple": (120, 40, 170), "pink": (230, 80, 170), "brown": (110, 70, 30),
                  "beige": (225, 205, 165)}
-_WORD = re.compile(r"\b(" + "|".join(COLOUR_WORDS) + r")\b", re.I)
 
 
 @dataclass
@@ -69,7 +68,7 @@ def recolour_prompt(prompt: str, degrees: float, pixels: np.ndarray | None = Non
         for word in set(before):
             names, counts = np.unique(after[before == word], return_counts=True)
             mapping[word] = str(names[np.argmax(counts)])
-    out = _WORD.sub(lambda m: mapping.get(m.group(1).lower()) or recolour_word(m.group(1), degrees), prompt)
+    out = COLOUR_WORD.sub(lambda m: mapping.get(m.group(1).lower()) or recolour_word(m.group(1), degrees), prompt)
     return re.sub(r"\b(\w+) and \1\b", r"\1", out)
 
 

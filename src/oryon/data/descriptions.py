@@ -11,9 +11,12 @@ COLOUR_WORDS = ["white", "black", "grey", "red", "orange", "yellow", "green", "b
 
 
 
+COLOUR_WORD = re.compile(r"\b(" + "|".join(COLOUR_WORDS) + r")\b", re.I)  # a colour word in a prompt
+
+
 def prompt_colour_words(prompt: str) -> set[str]:
     """The colour words a prompt names ("red and white small mug" -> {"red", "white"})."""
-    return {w for w in re.findall(r"[a-z]+", prompt.lower()) if w in COLOUR_WORDS}
+    return {w.lower() for w in COLOUR_WORD.findall(prompt)}
 
 
 def colour_names(rgb: np.ndarray) -> np.ndarray:

@@ -38,7 +38,7 @@ SPLITS = ("train", "val", "test")
 # every scene's random stream depends on the split name), so thresholds are never chosen on test objects.
 OBJECT_SPLIT = {"train": "train", "val": "train", "test": "test"}
 DEPTH_SCALE = 0.1  # mm per depth PNG unit
-LATER_SETTINGS = {"same_category_prob": 0.0, "floating_share": 0.0}  # SynthConfig fields and their defaults
+LATER_SETTINGS = ("same_category_prob", "floating_share")  # SynthConfig fields added after datasets were made
 
 
 def scene_rng(seed: int, split: str, scene_id: int) -> np.random.Generator:
@@ -94,6 +94,7 @@ def render_split_scenes(out_dir: Path, split: str, scene_ids, seed: int, config:
                         renderer: Renderer, progress=None) -> tuple[float, int]:
     """Render the missing scenes of `scene_ids`; returns (seconds spent rendering, frames rendered)."""
     split_ids = sorted(i for i, m in objects.items() if m.get("split") == OBJECT_SPLIT[split])
+    categories = {i: objects[i].get("category") for i in split_ids}
     render_s, frames = 0.0, 0
     for sid in scene_ids:
         final = bop.scene_dir(out_dir, split, sid)
@@ -108,7 +109,7 @@ def render_split_scenes(out_dir: Path, split: str, scene_ids, seed: int, config:
         if config.same_category_prob > 0 or config.floating_share > 0:  # own stream: other scenes stay as they were
             extra = np.random.default_rng([seed, zlib.crc32(split.encode()), sid, 31])
             if extra.random() < config.same_category_prob:
-                ids = add_same_category(ids, split_ids, {i: objects[i].get("category") for i in split_ids}, extra)
+                ids = add_same_category(ids, split_ids, categories, extra)
             floating = bool(extra.random() < config.floating_share)
         spec = sample_scene(rng, ids, models_info, config, floating)
         render_models, bop_models = store.load(spec.obj_ids)
@@ -137,7 +138,8 @@ def _fingerprint(split: str, seed: int, config: SynthConfig, asset_config: Asset
             raise OryonInputError(f"{src} is not a models folder (no objects.json): make one with `oryon add-object`")
         models = {"folder": files_digest([src / "objects.json", src / "models_info.json"])}
     # settings added after datasets were made count only when set, so those datasets stay valid
-    settings = {k: v for k, v in asdict(config).items() if not (k in LATER_SETTINGS and v == LATER_SETTINGS[k])}
+    defaults = asdict(SynthConfig())
+    settings = {k: v for k, v in asdict(config).items() if not (k in LATER_SETTINGS and v == defaults[k])}
     return json.loads(json.dumps({"split": split, "seed": seed, "config": settings, "models": models}))
 
 
