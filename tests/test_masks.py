@@ -239,3 +239,37 @@ def test_joint_refinement_follows_the_colour_words_of_the_prompt(scene):
     off = MaskRefineConfig(prompt_colour_weight=0.0)
     masks = [refine_pair((prob, prob), views, 0.3, off, prompt=f"{w} object")[0] for w in ("white", "green")]
     assert np.array_equal(*masks)
+
+
+def test_pose_check_picks_the_hypotheses_that_agree_on_a_pose(catalog_models, scene):
+    # colour words and histograms left out: the pair score alone prefers the mug in the anchor with
+    # the box in the query (the network is surer of the box there); registration cannot put the mug
+    # onto the box, so the pose check takes the query's mug and its pose
+    from oryon.metrics.pose import adds, query_pose_from_relative
+    from oryon.pipeline import OryonPipeline
+
+    class GivenProbabilities(OryonPipeline):  # the network's output replaced by fixed probabilities
+        def __init__(self, probs, cfg):
+            self.cfg, self.probs = cfg, probs
+
+        def _network(self, anchor, query, prompt):
+            return {"prob_a": self.probs[0], "prob_q": self.probs[1], "feats_a": None, "feats_q": None}, 0.0
+
+    query = _touching_scene(catalog_models, [4, 1], elevation_deg=30.0, azimuth_deg=60.0, seed=1)
+    probs = (_blob_on(scene.masks_visib, [0.8, 0.1, 0.1]), _blob_on(query.masks_visib, [0.8, 0.5]))
+    views = (_view(scene), _view(query))
+    chosen = {}
+    for check in (1, 4):
+        cfg = apply_overrides(PipelineConfig(), ["mask_refinement.colour_weight=0", "mask_refinement.prompt_colour_weight=0",
+                                                 f"mask_refinement.pose_check={check}"])
+        chosen[check] = GivenProbabilities(probs, cfg)(*views, "object")
+    assert mask_iou(chosen[1].mask_q, query.masks_visib[0]) > 0.6 and mask_iou(chosen[1].mask_q, query.masks_visib[1]) < 0.2
+    best = chosen[4]
+    assert mask_iou(best.mask_a, scene.masks_visib[0]) > 0.8 and mask_iou(best.mask_q, query.masks_visib[1]) > 0.8
+    assert best.ok and best.confidence > chosen[1].confidence
+    # ADD-S (the mug is nearly symmetric) within 10 % of its diameter, as in the BOP's ADD(S) recall
+    mug = bop._load_mesh(str(bop.model_path(catalog_models, 1)))
+    T_m2c = query_pose_from_relative(best.T_aq, scene.gts[0]["T_m2c"])
+    assert adds(T_m2c, query.gts[1]["T_m2c"], mug.vertices) < 0.1 * bop.read_models_info(
+        catalog_models / "models_info.json")[1]["diameter"]
+    assert best.timings["registration"] > chosen[1].timings["registration"]  # every hypothesis tried counts

@@ -76,6 +76,11 @@ class MaskRefineConfig:
         (`colour_names`) is one the prompt names ("red and white mug": red or white pixels), in both
         views; prompts without colour words leave the score as it is. Training-free, so it transfers
         to objects the network never saw.
+    pose_check, pose_check_weight, pose_check_accept: (joint, in `OryonPipeline`) the pipeline
+        estimates the pose with the best distinct hypothesis pairs in turn, up to `pose_check` of them
+        or until one's pose confidence reaches `pose_check_accept`, and keeps the one whose pair score
+        times confidence^pose_check_weight is highest: the wrong object in one view rarely registers
+        onto the right one in the other. 1 = the best pair only, no extra registration.
     """
 
     work_width: int = setting(320, ge=16)
@@ -102,6 +107,9 @@ class MaskRefineConfig:
     cluster_mm: float = setting(80.0, ge=0.0)
     cover_weight: float = setting(0.5, ge=0.0)
     prompt_colour_weight: float = setting(0.25, ge=0.0)
+    pose_check: int = setting(4, ge=1)
+    pose_check_weight: float = setting(0.5, ge=0.0)
+    pose_check_accept: float = setting(0.3, ge=0.0)
 
     def __post_init__(self) -> None:
         validate_settings(self)
@@ -387,8 +395,9 @@ def named_colour_share(named: np.ndarray, mask: np.ndarray) -> float:
 
 def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, np.ndarray],
                  segments: tuple[Segments, Segments], threshold: float, cfg: MaskRefineConfig,
-                 prompt: str | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Object masks of both views at work resolution, choosing the object jointly.
+                 prompt: str | None = None, top: int = 1) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """The `top` best (score, mask_a, mask_q) object hypotheses of both views at work resolution,
+    choosing the object jointly, best first.
 
     probs, rgbs: (h, w) probabilities and (h, w, 3) uint8 images of each view; segments: theirs.
     The hypotheses of a view are its `candidate_objects` and the objects `select_segments` would keep
@@ -398,7 +407,7 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     largest 3D extents and cover the share of the view's probability mass (over pixels of probability
     >= cfg.joint_min_prob) inside the hypothesis; times (named_a named_q)^prompt_colour_weight, with
     named the share of the hypothesis's pixels of a colour the prompt names (`named_colour_share`).
-    A view without hypotheses falls back to `select_segments` in both views.
+    A view without hypotheses falls back to `select_segments` in both views (one pair, score 0).
     """
     stats = [_segment_stats(p, s, threshold, cfg) for p, s in zip(probs, segments)]
     hyps = []
@@ -409,7 +418,7 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
             h += _clusters(s, confident, cfg.cluster_mm)
         hyps.append(h)
     if any(len(h) == 0 for h in hyps):
-        return tuple(select_segments(p, s, threshold, cfg) for p, s in zip(probs, segments))
+        return [(0.0, *(select_segments(p, s, threshold, cfg) for p, s in zip(probs, segments)))]
     words = prompt_colour_words(prompt) if prompt and cfg.prompt_colour_weight > 0 else set()
     described = []
     for prob, rgb, s, hs in zip(probs, rgbs, segments, hyps):
@@ -427,9 +436,18 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     score = (p_a[:, None] * p_q[None] * colour ** cfg.colour_weight * size ** cfg.size_weight
              * (c_a[:, None] * c_q[None]) ** cfg.cover_weight
              * (n_a[:, None] * n_q[None]) ** cfg.prompt_colour_weight)
-    ia, iq = np.unravel_index(int(np.argmax(score)), score.shape)
-    return tuple(_with_border(h[i], prob > threshold, s, st[1], cfg)
-                 for st, h, i, prob, s in zip(stats, hyps, (ia, iq), probs, segments))
+    ranked, seen = [], set()
+    for k in np.argsort(-score, axis=None, kind="stable"):
+        ia, iq = np.unravel_index(k, score.shape)
+        key = (hyps[0][ia].tobytes(), hyps[1][iq].tobytes())  # a segment cluster can also be a candidate
+        if key in seen:
+            continue
+        seen.add(key)
+        ranked.append((float(score.flat[k]), *(_with_border(h[i], prob > threshold, s, st[1], cfg)
+                                               for st, h, i, prob, s in zip(stats, hyps, (ia, iq), probs, segments))))
+        if len(ranked) == top:
+            break
+    return ranked
 
 
 def _work_resolution(prob: np.ndarray, view: View, cfg: MaskRefineConfig):
@@ -452,9 +470,11 @@ def _full_size(mask: np.ndarray, view: View) -> np.ndarray:
     return cv2.resize(mask.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR) >= 0.5
 
 
-def refine_pair(probs: tuple[np.ndarray, np.ndarray], views: tuple[View, View], threshold: float,
-                cfg: MaskRefineConfig | None = None, prompt: str | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Jointly refined (H, W) bool masks of anchor and query (`mask_refine=joint`, see the module doc).
+def refine_pair_hypotheses(probs: tuple[np.ndarray, np.ndarray], views: tuple[View, View], threshold: float,
+                           cfg: MaskRefineConfig | None = None, prompt: str | None = None,
+                           top: int = 1) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """The `top` best jointly refined (score, (H, W) bool anchor mask, query mask), best first
+    (`mask_refine=joint`, see the module doc and `select_joint`).
 
     probs: (h, w) object probabilities of each view at any resolution covering the whole image.
     prompt: the text prompt, whose colour words count with cfg.prompt_colour_weight.
@@ -462,8 +482,14 @@ def refine_pair(probs: tuple[np.ndarray, np.ndarray], views: tuple[View, View], 
     cfg = cfg or MaskRefineConfig()
     work = [_work_resolution(p, v, cfg) for p, v in zip(probs, views)]
     segments = tuple(rgbd_segments(depth, K, cfg) for depth, K, _, _ in work)
-    masks = select_joint((work[0][3], work[1][3]), (work[0][2], work[1][2]), segments, threshold, cfg, prompt)
-    return _full_size(masks[0], views[0]), _full_size(masks[1], views[1])
+    ranked = select_joint((work[0][3], work[1][3]), (work[0][2], work[1][2]), segments, threshold, cfg, prompt, top)
+    return [(score, _full_size(a, views[0]), _full_size(q, views[1])) for score, a, q in ranked]
+
+
+def refine_pair(probs: tuple[np.ndarray, np.ndarray], views: tuple[View, View], threshold: float,
+                cfg: MaskRefineConfig | None = None, prompt: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Jointly refined (H, W) bool masks of anchor and query: the best of `refine_pair_hypotheses`."""
+    return refine_pair_hypotheses(probs, views, threshold, cfg, prompt)[0][1:]
 
 
 def refine_mask(prob: np.ndarray, view: View, threshold: float, cfg: MaskRefineConfig | None = None) -> np.ndarray:

@@ -25,7 +25,7 @@ from oryon.data.view import View, depth_unit_hint
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject, subsample
 from oryon.io import write_json_atomic
-from oryon.mask_refine import refine_mask, refine_pair
+from oryon.mask_refine import refine_mask, refine_pair_hypotheses
 from oryon.matching import Matches, lift_matches, match_features, match_points
 from oryon.registration import DepthEvidence, RegistrationResult, for_spacing, register
 from oryon.registration.verify import standardised_colours
@@ -215,10 +215,16 @@ class OryonPipeline:
         """(H, W) bool object masks of both views from the network's (h, w) probabilities, as
         cfg.mask_refine says: each view on its own (none, depth) or both together (joint, which also
         reads the prompt's colour words)."""
+        return self.pair_mask_hypotheses(prob_a, prob_q, anchor, query, prompt)[0][1:]
+
+    def pair_mask_hypotheses(self, prob_a: np.ndarray, prob_q: np.ndarray, anchor: View, query: View,
+                             prompt: str | None = None, top: int = 1) -> list[tuple[float, np.ndarray, np.ndarray]]:
+        """Up to `top` (score, mask_a, mask_q) object hypotheses of both views, best first: the
+        jointly refined ones for cfg.mask_refine=joint, else the one pair of `image_mask` (score 1)."""
         if self.cfg.mask_refine == "joint":
-            return refine_pair((prob_a, prob_q), (anchor, query), self.cfg.mask_threshold, self.cfg.mask_refinement,
-                               prompt)
-        return self.image_mask(prob_a, anchor), self.image_mask(prob_q, query)
+            return refine_pair_hypotheses((prob_a, prob_q), (anchor, query), self.cfg.mask_threshold,
+                                          self.cfg.mask_refinement, prompt, top)
+        return [(1.0, self.image_mask(prob_a, anchor), self.image_mask(prob_q, query))]
 
     def image_mask(self, prob: np.ndarray, view: View) -> np.ndarray:
         """(H, W) bool object mask of one view from the network's (h, w) probabilities: thresholded at
@@ -244,14 +250,34 @@ class OryonPipeline:
         net = None
         if masks is None or descriptor != "geometric":
             net, timings["network"] = self._network(anchor, query, prompt)
-        if masks is None:
-            t0 = time.perf_counter()
-            mask_a, mask_q = self.pair_masks(net["prob_a"], net["prob_q"], anchor, query, prompt)
-            if self.cfg.mask_refine != "none":
-                timings["mask_refine"] = time.perf_counter() - t0
-        else:
-            mask_a, mask_q = (np.asarray(m, bool) for m in masks)
-        if masks is None and self.cfg.mask_refine == "none":
+        if masks is not None:
+            return self._pose_from_masks(anchor, query, *(np.asarray(m, bool) for m in masks), net, timings,
+                                         predicted=False)
+        t0 = time.perf_counter()
+        hypotheses = self.pair_mask_hypotheses(net["prob_a"], net["prob_q"], anchor, query, prompt,
+                                               self.cfg.mask_refinement.pose_check)
+        if self.cfg.mask_refine != "none":
+            timings["mask_refine"] = time.perf_counter() - t0
+        if len(hypotheses) == 1:
+            return self._pose_from_masks(anchor, query, *hypotheses[0][1:], net, timings)
+        # the object is the hypothesis pair whose masks also agree on a pose (see MaskRefineConfig.pose_check)
+        check = self.cfg.mask_refinement
+        results = []
+        for _, mask_a, mask_q in hypotheses:
+            results.append(self._pose_from_masks(anchor, query, mask_a, mask_q, net, dict(timings)))
+            if results[-1].confidence >= check.pose_check_accept:  # agreed on a pose: the others are not tried
+                break
+        best = int(np.argmax([score * max(r.confidence, 1e-3) ** check.pose_check_weight
+                              for (score, _, _), r in zip(hypotheses, results)]))
+        for stage in ("matching", "registration"):  # the cost of every hypothesis tried
+            results[best].timings[stage] = sum(r.timings.get(stage, 0.0) for r in results)
+        return results[best]
+
+    def _pose_from_masks(self, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
+                         net: dict | None, timings: dict, predicted: bool = True) -> PoseResult:
+        """Match inside the (H, W) bool masks (`predicted` by the network, or given) and register."""
+        descriptor = self.cfg.matching.descriptor
+        if predicted and self.cfg.mask_refine == "none":  # the network's own cells, not a resized mask
             cell_a, cell_q = net["prob_a"] > self.cfg.mask_threshold, net["prob_q"] > self.cfg.mask_threshold
         else:  # a mask given or refined at image size restricts matching on the feature grid
             grid_a, grid_q = (net["prob_a"].shape, net["prob_q"].shape) if net else (mask_a.shape, mask_q.shape)
