@@ -1,42 +1,55 @@
 #!/usr/bin/env bash
-# Issue-8 table: shape-aware matching (the default) against the FPFH baseline and the paper's visual
-# matching, on the held-out test split (seeds 0 and 99, clean and noisy depth), oracle and predicted masks.
-# Resumable: finished runs are skipped. About 4 min per oracle run and 10 per predicted run on 2 cores.
+# Issue-8 table: shape-aware matching (the default) against the network's visual and fused descriptors,
+# with and without pose verification, and against the FPFH, SIFT and XFeat baselines with the same masks,
+# on the held-out test split (seeds 0 and 99, clean and noisy depth), oracle and predicted masks.
+# Then `scripts/shape_grid.py runs/shape` prints the README's AR grid, `oryon table runs/shape/*/` every metric.
+# Resumable: finished runs are skipped. On 2 cores about 1-2 min per oracle run and 5-8 per predicted run;
+# ONLY_CLEAN_PREDICTED=1 leaves out the predicted-mask runs on noisy depth but the default's and FPFH's.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 R=${RUNS:-runs/shape}; W=${WORKERS:-2}
 O=.venv/bin/oryon
-PAPER="--set pipeline.matching.descriptor=visual --set pipeline.registration.verify=false --set pipeline.registration.icp=false --set pipeline.registration.solver=spectral"
+NOV="--set pipeline.registration.verify=false"
+PAPER="--set pipeline.matching.descriptor=visual $NOV --set pipeline.registration.icp=false --set pipeline.registration.solver=spectral --set pipeline.depth_smoothing_mm=0 --set pipeline.mask_refinement.pose_check=1"
 for s in 0 99; do  # the data, if missing
   [ -f data/bench$s/pairs/test.json ] || $O synth data/bench$s --split test --pairs 200 --seed $s
   [ -f data/bench$s-noisy/pairs/test.json ] || $O synth data/bench$s-noisy --split test --pairs 200 --seed $s --depth-noise
 done
 ev() { local name=$1 data=$2; shift 2; [ -f "$R/$name/summary.json" ] && return 0
        $O evaluate "data/$data" --out "$R/$name" --workers "$W" "$@" > "$R/$name.log" 2>&1 || echo "FAILED $name (see $R/$name.log)"; }
+configs() {  # NAME ARGS... for every row of the grid
+  echo "default|"
+  echo "nosmooth|--set pipeline.depth_smoothing_mm=0"
+  echo "geo-noverify|$NOV"
+  echo "fused-verify|--set pipeline.matching.descriptor=fused"
+  echo "fused-noverify|--set pipeline.matching.descriptor=fused $NOV"
+  echo "visual-verify|--set pipeline.matching.descriptor=visual"
+  echo "visual-noverify|--set pipeline.matching.descriptor=visual $NOV"
+  echo "paper|$PAPER"
+  echo "fpfh|--method fpfh"
+  echo "sift|--method sift"
+  echo "xfeat|--method xfeat"
+}
 mkdir -p "$R"
-for s in 0 99; do
-  ev s$s-default-oracle bench$s --prior oracle
-  ev s$s-fpfh-oracle bench$s --method fpfh --prior oracle
-  ev s$s-default-pred bench$s --prior predicted
-  ev s$s-fpfh-pred bench$s --method fpfh --prior predicted
+for prior in oracle predicted; do
+  tag=$( [ $prior = oracle ] && echo oracle || echo pred )
+  for d in s0:bench0 s99:bench99 n0:bench0-noisy n99:bench99-noisy; do
+    split=${d%%:*}; data=${d#*:}
+    while IFS='|' read -r name args; do
+      if [ $prior = predicted ] && [ "${ONLY_CLEAN_PREDICTED:-0}" = 1 ] && [ "${split:0:1}" = n ] \
+         && [ "$name" != default ] && [ "$name" != fpfh ]; then continue; fi
+      # shellcheck disable=SC2086
+      ev "$split-$name-$tag" "$data" --prior $prior $args
+    done < <(configs)
+  done
 done
-for s in 0 99; do
-  ev n$s-default-oracle bench$s-noisy --prior oracle
-  ev n$s-fpfh-oracle bench$s-noisy --method fpfh --prior oracle
-  ev n$s-default-pred bench$s-noisy --prior predicted
+for s in 0 99; do  # the default without the pose check of the joint mask hypotheses
+  ev s$s-nopc-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check=1
+  ev n$s-nopc-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.pose_check=1
 done
-ev s99-visual-old-oracle bench99 --prior oracle $PAPER
-ev s99-visual-old-pred bench99 --prior predicted $PAPER
-for s in 0 99; do  # ablations, oracle masks
-  ev s$s-geo-noverify-oracle bench$s --prior oracle --set pipeline.registration.verify=false
-  ev s$s-fused-verify-oracle bench$s --prior oracle --set pipeline.matching.descriptor=fused
-  ev s$s-visual-verify-oracle bench$s --prior oracle --set pipeline.matching.descriptor=visual
-  ev s$s-paper-oracle bench$s --prior oracle $PAPER
-  ev s$s-nocolour-oracle bench$s --prior oracle --set pipeline.registration.verify_colour_weight=0  # depth alone
-done
-for s in 0 99; do  # ablations, oracle masks, noisy depth
-  ev n$s-geo-noverify-oracle bench$s-noisy --prior oracle --set pipeline.registration.verify=false
+for s in 0 99; do  # verification by depth alone (no colour)
+  ev s$s-nocolour-oracle bench$s --prior oracle --set pipeline.registration.verify_colour_weight=0
   ev n$s-nocolour-oracle bench$s-noisy --prior oracle --set pipeline.registration.verify_colour_weight=0
-  ev n$s-fused-verify-oracle bench$s-noisy --prior oracle --set pipeline.matching.descriptor=fused
 done
-.venv/bin/oryon table $R/*/ --out $R/table.md
+.venv/bin/python scripts/shape_grid.py "$R" > "$R/grid.md"
+$O table "$R"/*/ --out "$R/table.md"

@@ -50,3 +50,19 @@ def test_look_at_points_camera_at_target():
 def test_check_K_rejects_bad_intrinsics(K):
     with pytest.raises(OryonInputError):
         g.check_K(K)
+
+
+def test_depth_smoothing_averages_noise_within_a_surface_and_keeps_edges_and_holes():
+    from oryon.geometry import smooth_depth
+
+    depth = np.full((60, 80), 800.0, np.float32)
+    depth[:, 40:] = 600.0  # a step of 200 mm: an object's outline
+    noisy = depth + np.random.default_rng(0).normal(0, 3, depth.shape).astype(np.float32)
+    noisy[10, 10] = 0.0  # a hole
+    out = smooth_depth(noisy, 8.0)
+    inner = np.ones(depth.shape, bool)
+    inner[:, 37:43] = False
+    inner[10, 10] = False
+    assert np.std((out - depth)[inner]) < 0.5 * np.std((noisy - depth)[inner])
+    assert out[10, 10] == 0.0 and np.abs(out[11, 10] - 800) < 10  # the hole stays, its neighbours ignore it
+    assert np.all(np.abs(out[:, 39] - 800) < 10) and np.all(np.abs(out[:, 40] - 600) < 10)  # no mixing across the step

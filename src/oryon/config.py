@@ -32,6 +32,9 @@ class PipelineConfig:
         both views together), "depth" (each view on its own) or "none" (the paper: the thresholded
         network mask); `oryon.mask_refine`, settings in `mask_refinement`, chosen on the seed-7
         validation split (see README). Predicted masks only.
+    depth_smoothing_mm: both depth maps go through a bilateral filter of this range sigma (mm) before
+        mask refinement, matching and registration (`oryon.geometry.smooth_depth`; 0 = off): sensor noise
+        is averaged within a surface, never across an object's outline or into a hole.
     """
 
     model: str = "lite"
@@ -46,6 +49,7 @@ class PipelineConfig:
     min_inliers: int = setting(6, ge=3)  # a rigid transform needs 3 points
     mask_refine: str = setting("joint", choices=MASK_REFINE_MODES)
     mask_refinement: MaskRefineConfig = field(default_factory=MaskRefineConfig)
+    depth_smoothing_mm: float = setting(8.0, ge=0.0)
     matching: MatchingConfig = field(default_factory=MatchingConfig)
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
 

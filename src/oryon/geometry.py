@@ -167,3 +167,14 @@ def subsample(points: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
     if len(points) <= count:
         return points
     return points[np.random.default_rng(seed).choice(len(points), count, replace=False)]
+
+
+def smooth_depth(depth: np.ndarray, sigma_mm: float, radius_px: int = 2) -> np.ndarray:
+    """(H, W) float32 depth (mm, 0 = missing) smoothed by a bilateral filter whose range weight
+    exp(-d^2 / 2 sigma_mm^2) keeps depth edges, and holes, where they are: sensor noise is averaged
+    within a surface, never across an object's outline."""
+    import cv2
+
+    depth = np.asarray(depth, np.float32)
+    smoothed = cv2.bilateralFilter(depth, 2 * radius_px + 1, sigma_mm, radius_px)
+    return np.where(depth > 0, smoothed, 0.0).astype(np.float32)

@@ -1,0 +1,62 @@
+"""The README's AR grid of `scripts/run_shape_eval.sh`: one row per matching setting and masks, one
+column per test split (seeds 0 / 99, clean / noisy depth); predicted-mask cells also give the mIoU.
+
+    .venv/bin/python scripts/shape_grid.py runs/shape
+
+Reads RUNS/<split>-<setting>-<oracle|pred>/summary.json; a run not there is a "-".
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+SPLITS = (("s0", "seed 0"), ("s99", "seed 99"), ("n0", "seed 0, noisy"), ("n99", "seed 99, noisy"))
+SETTINGS = (  # (run name, matching, verification)
+    ("default", "**geometric (the default)**: FPFH both ways", "yes"),
+    ("nosmooth", "geometric, raw depth (`depth_smoothing_mm=0`)", "yes"),
+    ("nocolour", "geometric, verification by depth only (`verify_colour_weight=0`)", "depth only"),
+    ("nopc", "geometric, no pose check of the mask hypotheses (`mask_refinement.pose_check=1`)", "yes"),
+    ("geo-noverify", "geometric", "no"),
+    ("fused-verify", "fused (network features + FPFH, w = 0.5)", "yes"),
+    ("fused-noverify", "fused", "no"),
+    ("visual-verify", "visual (the network's features)", "yes"),
+    ("visual-noverify", "visual", "no"),
+    ("paper", "visual, the paper's setting (spectral solver, no ICP)", "no"),
+    ("fpfh", "FPFH + RANSAC + ICP (Open3D baseline, `--method fpfh`)", "no"),
+    ("sift", "SIFT (ratio test, `--method sift`) + our registration", "yes"),
+    ("xfeat", "XFeat + LighterGlue (`--method xfeat`) + our registration", "yes"),
+)
+
+
+def summary(runs: Path, name: str) -> dict | None:
+    path = runs / name / "summary.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", type=Path)
+    a = ap.parse_args()
+    print("| Masks | Matching | Verification | " + " | ".join(label for _, label in SPLITS) + " |")
+    print("| :-- | :-- | :-- |" + " --: |" * len(SPLITS))
+    for masks, tag in (("Oracle", "oracle"), ("Predicted", "pred")):
+        for name, matching, verify in SETTINGS:
+            runs = [summary(a.runs, f"{split}-{name}-{tag}") for split, _ in SPLITS]
+            if not any(runs):
+                continue
+            cells = ["-" if s is None else f"{s['AR']:.1f}" + (f" ({s['mIoU']:.1f})" if tag == "pred" else "")
+                     for s in runs]
+            print(f"| {masks} | {matching} | {verify} | " + " | ".join(cells) + " |")
+    print()
+    margins = []
+    for split, label in SPLITS:
+        ours, fpfh = summary(a.runs, f"{split}-default-oracle"), summary(a.runs, f"{split}-fpfh-oracle")
+        if ours and fpfh and fpfh["AR"] > 0:
+            margins.append(f"{label} {100 * (ours['AR'] / fpfh['AR'] - 1):+.1f} %")
+    if margins:
+        print("Default over the FPFH baseline, oracle masks (AR): " + ", ".join(margins) + ".")
+
+
+if __name__ == "__main__":
+    main()
