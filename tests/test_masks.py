@@ -139,14 +139,16 @@ def test_pipeline_applies_refinement_to_predicted_masks(scene):
     pipe = OryonPipeline.from_pretrained("lite")  # mask_refine=joint by default
     view = _view(scene)
     prob, _ = pipe.predict_probabilities(view, view, "wine bottle")
-    expected = refine_pair((prob, prob), (view, view), pipe.cfg.mask_threshold, pipe.cfg.mask_refinement,
+    smoothed = pipe.smoothed_views(view, view)  # refinement reads the depth the pipeline smooths
+    assert not np.array_equal(smoothed[0].depth, view.depth)
+    expected = refine_pair((prob, prob), smoothed, pipe.cfg.mask_threshold, pipe.cfg.mask_refinement,
                            "wine bottle")
     mask_a, mask_q = pipe.predict_masks(view, view, "wine bottle")
     assert np.array_equal(mask_a, expected[0]) and np.array_equal(mask_q, expected[1])
     result = pipe(view, view, "wine bottle")
     assert np.array_equal(result.mask_a, expected[0]) and "mask_refine" in result.timings
     each = OryonPipeline(pipe.model, PipelineConfig(mask_refine="depth"))  # each view on its own
-    alone = refine_mask(prob, view, each.cfg.mask_threshold, each.cfg.mask_refinement)
+    alone = refine_mask(prob, smoothed[0], each.cfg.mask_threshold, each.cfg.mask_refinement)
     assert all(np.array_equal(m, alone) for m in each.predict_masks(view, view, "wine bottle"))
     plain = OryonPipeline(pipe.model, PipelineConfig(mask_refine="none"))  # the thresholded network mask
     H, W = scene.depth.shape

@@ -201,7 +201,7 @@ class OryonPipeline:
         }
         return net, time.perf_counter() - t0
 
-    def _smoothed(self, *views: View) -> tuple[View, ...]:
+    def smoothed_views(self, *views: View) -> tuple[View, ...]:
         """The views with their depth smoothed as cfg.depth_smoothing_mm says (0: as they are)."""
         sigma = self.cfg.depth_smoothing_mm
         return views if sigma <= 0 else tuple(View(v.rgb, smooth_depth(v.depth, sigma), v.K) for v in views)
@@ -209,7 +209,7 @@ class OryonPipeline:
     def predict_masks(self, anchor: View, query: View, prompt: str) -> tuple[np.ndarray, np.ndarray]:
         """Predicted (H, W) bool object masks in both images (the `predicted` prior for any method)."""
         probs = self.predict_probabilities(anchor, query, prompt)
-        return self.pair_masks(*probs, *self._smoothed(anchor, query), prompt)
+        return self.pair_masks(*probs, *self.smoothed_views(anchor, query), prompt)
 
     def predict_probabilities(self, anchor: View, query: View, prompt: str) -> tuple[np.ndarray, np.ndarray]:
         """The network's object probabilities in 0..1, (h, w) float32 on its output grid, in both images."""
@@ -249,7 +249,7 @@ class OryonPipeline:
             (e.g. oracle masks in an evaluation). With given masks and geometric descriptors the network
             is not needed and does not run.
         """
-        anchor, query = self._smoothed(anchor.validate("anchor"), query.validate("query"))
+        anchor, query = self.smoothed_views(anchor.validate("anchor"), query.validate("query"))
         prompt = check_prompt(prompt)
         timings: dict = {}
         descriptor = self.cfg.matching.descriptor
