@@ -20,8 +20,8 @@ from oryon.data.pairs import load_pairs, pairs_path
 from oryon.pipeline import OryonPipeline
 
 PAPER_MATCHING = ["matching.descriptor=visual", "registration.verify=false", "registration.icp=false",
-                  "registration.solver=spectral"]
-PAPER = PAPER_MATCHING + ["mask_refine=none"]
+                  "registration.solver=spectral", "mask_refinement.pose_check=1"]  # one registration
+PAPER = PAPER_MATCHING + ["mask_refine=none", "depth_smoothing_mm=0"]
 
 
 def main() -> None:

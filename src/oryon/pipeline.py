@@ -249,9 +249,13 @@ class OryonPipeline:
             (e.g. oracle masks in an evaluation). With given masks and geometric descriptors the network
             is not needed and does not run.
         """
-        anchor, query = self.smoothed_views(anchor.validate("anchor"), query.validate("query"))
+        anchor, query = anchor.validate("anchor"), query.validate("query")
         prompt = check_prompt(prompt)
         timings: dict = {}
+        if self.cfg.depth_smoothing_mm > 0:
+            t0 = time.perf_counter()
+            anchor, query = self.smoothed_views(anchor, query)
+            timings["depth_smoothing"] = time.perf_counter() - t0
         descriptor = self.cfg.matching.descriptor
         net = None
         if masks is None or descriptor != "geometric":
