@@ -124,6 +124,19 @@ def test_icp_improves_a_perturbed_pose(point_to_plane):
     assert rot1 < 0.5 * rot0 and trans1 < 0.5 * trans0 and rot1 < 1.0 and trans1 < 2.0, (rot0, trans0, rot1, trans1)
 
 
+@pytest.mark.parametrize("point_to_plane", [False, True])
+def test_icp_on_a_batch_refines_each_pose_as_alone(point_to_plane):
+    rng = np.random.default_rng(7)
+    src, dst, T = _partial_views(rng)
+    starts = np.stack([T @ make_T(axis_angle_to_R(rng.normal(size=3), np.radians(a)), rng.normal(0, 4, 3))
+                       for a in (1.0, 3.0, 6.0, 25.0)])  # the last one too far off to converge
+    batch = icp_refine(starts, src, dst, max_points=800, point_to_plane=point_to_plane)
+    assert batch.shape == starts.shape
+    for start, refined in zip(starts, batch):
+        np.testing.assert_allclose(refined, icp_refine(start, src, dst, max_points=800,
+                                                       point_to_plane=point_to_plane), atol=1e-6)
+
+
 def test_register_with_icp():
     rng = np.random.default_rng(6)
     src, dst, T = _partial_views(rng)

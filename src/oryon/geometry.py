@@ -47,14 +47,19 @@ def make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def invert_T(T: np.ndarray) -> np.ndarray:
-    """Inverse of a (4, 4) rigid transform."""
-    R, t = T[:3, :3], T[:3, 3]
-    return make_T(R.T, -R.T @ t)
+    """Inverse of a (..., 4, 4) rigid transform (or a batch of them)."""
+    T = np.asarray(T, dtype=np.float64)
+    R_inv = np.swapaxes(T[..., :3, :3], -1, -2)
+    inv = np.zeros_like(T)
+    inv[..., :3, :3], inv[..., 3, 3] = R_inv, 1.0
+    inv[..., :3, 3] = -(R_inv @ T[..., :3, 3, None])[..., 0]
+    return inv
 
 
 def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply a (4, 4) transform to (N, 3) points."""
-    return points @ T[:3, :3].T + T[:3, 3]
+    """Apply a (4, 4) transform to (N, 3) points -> (N, 3); batched, (S, 4, 4) transforms with (N, 3) or
+    (S, N, 3) points -> (S, N, 3) (matmul, not einsum: BLAS does the batch)."""
+    return points @ np.swapaxes(T[..., :3, :3], -1, -2) + T[..., None, :3, 3]
 
 
 def relative_pose(T_a: np.ndarray, T_q: np.ndarray) -> np.ndarray:
@@ -111,8 +116,9 @@ def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) 
     src, dst = np.asarray(src, dtype=np.float64), np.asarray(dst, dtype=np.float64)
     w = np.ones(src.shape[:-1]) if weights is None else np.asarray(weights, dtype=np.float64)
     w = w / np.maximum(w.sum(-1, keepdims=True), 1e-12)
-    mu_s, mu_d = np.einsum("...n,...ni->...i", w, src), np.einsum("...n,...ni->...i", w, dst)
-    H = np.einsum("...ni,...nj->...ij", src - mu_s[..., None, :], (dst - mu_d[..., None, :]) * w[..., None])
+    mu_s, mu_d = w[..., None, :] @ src, w[..., None, :] @ dst  # (..., 1, 3)
+    H = np.swapaxes(src - mu_s, -1, -2) @ ((dst - mu_d) * w[..., None])
+    mu_s, mu_d = mu_s[..., 0, :], mu_d[..., 0, :]
     U, _, Vt = np.linalg.svd(H)
     V, Ut = np.swapaxes(Vt, -1, -2), np.swapaxes(U, -1, -2)
     D = np.broadcast_to(np.eye(3), H.shape).copy()
@@ -120,7 +126,7 @@ def kabsch(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) 
     R = V @ D @ Ut
     T = np.broadcast_to(np.eye(4), H.shape[:-2] + (4, 4)).copy()
     T[..., :3, :3] = R
-    T[..., :3, 3] = mu_d - np.einsum("...ij,...j->...i", R, mu_s)
+    T[..., :3, 3] = mu_d - (R @ mu_s[..., None])[..., 0]
     return T
 
 

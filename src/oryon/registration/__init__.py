@@ -23,7 +23,7 @@ from oryon.registration.icp import icp_refine
 from oryon.registration.ransac import ransac_kabsch
 from oryon.registration.result import RegistrationResult, confidence, residuals
 from oryon.registration.spectral import spectral_registration
-from oryon.registration.verify import DepthEvidence, best_verified, consistency_score, flipped_hypotheses
+from oryon.registration.verify import DepthEvidence, best_verified, consistency_scores, flipped_hypotheses
 
 SOLVERS = ("spectral", "ransac", "pointdsc")
 
@@ -139,8 +139,8 @@ def register(
         if cfg.icp:  # a rough but right pose can trail a precise wrong one until both are refined
             src, dst = anchor.points[: cfg.verify_icp_points], query.points[: cfg.verify_icp_points]
             top = np.argsort(-scores, kind="stable")[: cfg.verify_refine]
-            refined = np.stack([icp_refine(T, src, dst, cfg.verify_icp_iterations, cfg.icp_max_distance,
-                                           cfg.icp_trim_ratio, seed=cfg.seed) for T in hypotheses[top]])
+            refined = icp_refine(hypotheses[top], src, dst, cfg.verify_icp_iterations, cfg.icp_max_distance,
+                                 cfg.icp_trim_ratio, seed=cfg.seed)
             _, refined_scores = best_verified(refined, anchor, query, *weights)
             hypotheses, scores = np.concatenate([hypotheses, refined]), np.concatenate([scores, refined_scores])
             best = int(np.argmax(scores))
@@ -149,7 +149,7 @@ def register(
         T_icp = icp_refine(T, cloud_a, cloud_q, cfg.icp_iterations, cfg.icp_max_distance, cfg.icp_trim_ratio,
                            max_points=cfg.icp_points, seed=cfg.seed, point_to_plane=cfg.icp_point_to_plane)
         # ICP can slide two partial views into a wrong overlap: keep it only if the depth agrees more
-        score_icp = None if score is None else consistency_score(T_icp, *evidence, *weights)
+        score_icp = None if score is None else consistency_scores(T_icp[None], *evidence, *weights)[0]
         if score is None or score_icp >= score:
             T, score = T_icp, score_icp
     inliers = residuals(T, np.asarray(P_a, dtype=np.float64), np.asarray(P_q, dtype=np.float64)) < cfg.inlier_threshold

@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from oryon.errors import OryonInputError
-from oryon.geometry import axis_angle_to_R, kabsch, make_T, subsample, transform_points
+from oryon.geometry import kabsch, subsample, transform_points
 from oryon.registration.result import MIN_CORRESPONDENCES
 
 
@@ -30,14 +31,17 @@ def surface_normals(points: np.ndarray, neighbours: int = 12) -> np.ndarray:
     return np.linalg.eigh(np.einsum("nki,nkj->nij", local, local))[1][:, :, 0]
 
 
-def _point_to_plane_step(src: np.ndarray, dst: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """(4, 4) small motion minimising sum(((R src + t - dst) . n)^2), linearised about the identity."""
-    J = np.concatenate([np.cross(src, normals), normals], axis=1)
-    r = np.einsum("ni,ni->n", src - dst, normals)
-    x = np.linalg.lstsq(J.T @ J + 1e-9 * np.eye(6), -J.T @ r, rcond=None)[0]
-    angle = np.linalg.norm(x[:3])
-    R = np.eye(3) if angle < 1e-12 else axis_angle_to_R(x[:3] / angle, angle)
-    return make_T(R, x[3:])
+def _point_to_plane_steps(src: np.ndarray, dst: np.ndarray, normals: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(S, 4, 4) small motions minimising sum(w ((R src + t - dst) . n)^2), linearised about the identity,
+    for S sets of (S, N, 3) paired points and normals with (S, N) weights."""
+    J = np.concatenate([np.cross(src, normals), normals], axis=2)
+    r = np.sum((src - dst) * normals, axis=2)
+    Jw = np.swapaxes(J * weights[..., None], 1, 2)  # (S, 6, N)
+    x = np.linalg.solve(Jw @ J + 1e-9 * np.eye(6), -(Jw @ r[..., None]))[..., 0]
+    steps = np.broadcast_to(np.eye(4), (len(x), 4, 4)).copy()
+    steps[:, :3, :3] = Rotation.from_rotvec(x[:, :3]).as_matrix()
+    steps[:, :3, 3] = x[:, 3:]
+    return steps
 
 
 def icp_refine(
@@ -52,41 +56,50 @@ def icp_refine(
     seed: int = 0,
     point_to_plane: bool = False,
 ) -> np.ndarray:
-    """Refine T (dst ~ T src) by trimmed point-to-point ICP.
+    """Refine T (dst ~ T src) by trimmed ICP, point-to-point or point-to-plane.
 
     Args:
-        T: (4, 4) initial transform.
+        T: (4, 4) initial transform, or (S, 4, 4) initial transforms refined independently (in one pass:
+            one k-d tree query and one batched fit per iteration serve all of them).
         src_points: (N, 3) source cloud in mm (e.g. the anchor's masked object points).
         dst_points: (K, 3) target cloud in mm (the query's).
         max_distance: pairs further apart (mm) are ignored.
         trim_ratio: fraction of the remaining closest pairs used per update.
         max_points: the source is randomly subsampled to this many points, for speed.
-        tol: stop when an update moves the source by less than this (mm, RMS).
+        tol: a transform stops when an update moves the source by less than this (mm, RMS).
         point_to_plane: minimise distances to the target's tangent planes instead of to its points.
     Returns:
-        (4, 4) refined transform; T itself when too few pairs overlap.
+        refined transform(s), shaped as T; a transform stays as it is while too few pairs overlap.
     """
+    Ts = np.array(T, dtype=np.float64).reshape(-1, 4, 4)
     src, dst = _check_cloud(src_points, "source"), _check_cloud(dst_points, "target")
     if len(src) < MIN_CORRESPONDENCES or len(dst) < MIN_CORRESPONDENCES:
-        return T
+        return Ts.reshape(np.shape(T))
     src = subsample(src, max_points, seed)
     normals = None
     if point_to_plane:
         dst = subsample(dst, 2 * max_points, seed + 1)  # normals cost kNN per point: a denser target adds little
         normals = surface_normals(dst)
     tree = cKDTree(dst)
-    T_cur = np.asarray(T, dtype=np.float64)
+    active = np.arange(len(Ts))
     for _ in range(max_iterations):
-        moved = transform_points(T_cur, src)
-        dist, nn = tree.query(moved, distance_upper_bound=max_distance)
-        close = np.nonzero(np.isfinite(dist))[0]
-        keep = close[np.argsort(dist[close])[: int(np.ceil(trim_ratio * len(close)))]]
-        if len(keep) < MIN_CORRESPONDENCES:
+        moved = transform_points(Ts[active], src)
+        dist, nn = tree.query(moved.reshape(-1, 3), distance_upper_bound=max_distance)
+        dist, nn = dist.reshape(len(active), -1), np.minimum(nn, len(dst) - 1).reshape(len(active), -1)
+        # the trim_ratio closest of the pairs within max_distance (stable order: ties keep the earlier point)
+        kept_count = np.ceil(trim_ratio * np.isfinite(dist).sum(1)).astype(np.int64)
+        rank = np.empty_like(nn)
+        np.put_along_axis(rank, np.argsort(dist, axis=1, kind="stable"), np.arange(dist.shape[1])[None], axis=1)
+        keep = (rank < kept_count[:, None]) & np.isfinite(dist)
+        fits = kept_count >= MIN_CORRESPONDENCES
+        if not fits.any():
             break
-        step = (kabsch(moved[keep], dst[nn[keep]]) if normals is None else
-                _point_to_plane_step(moved[keep], dst[nn[keep]], normals[nn[keep]]))
-        T_cur = step @ T_cur
-        shift = np.sqrt(np.mean(np.sum((transform_points(step, moved[keep]) - moved[keep]) ** 2, axis=1)))
-        if shift < tol:
+        active, moved, nn, keep = active[fits], moved[fits], nn[fits], keep[fits].astype(np.float64)
+        steps = (kabsch(moved, dst[nn], keep) if normals is None else
+                 _point_to_plane_steps(moved, dst[nn], normals[nn], keep))
+        Ts[active] = steps @ Ts[active]
+        shift = np.sqrt(np.sum(keep * np.sum((transform_points(steps, moved) - moved) ** 2, axis=2), 1) / keep.sum(1))
+        active = active[shift >= tol]
+        if len(active) == 0:
             break
-    return T_cur
+    return Ts.reshape(np.shape(T))

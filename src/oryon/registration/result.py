@@ -60,8 +60,7 @@ def residuals(T: np.ndarray, P_a: np.ndarray, P_q: np.ndarray) -> np.ndarray:
 
 def batch_residuals(Ts: np.ndarray, P_a: np.ndarray, P_q: np.ndarray) -> np.ndarray:
     """(S, M) residuals of S hypotheses (S, 4, 4)."""
-    moved = np.einsum("sij,mj->smi", Ts[:, :3, :3], P_a) + Ts[:, None, :3, 3]
-    return np.linalg.norm(moved - P_q[None], axis=2)
+    return np.linalg.norm(transform_points(Ts, P_a) - P_q, axis=2)
 
 
 def truncated_score(r: np.ndarray, threshold: float) -> np.ndarray:
@@ -99,28 +98,31 @@ def ranked_hypotheses(Ts: np.ndarray, P_a: np.ndarray, P_q: np.ndarray, threshol
 
 
 def refit(
-    T: np.ndarray, P_a: np.ndarray, P_q: np.ndarray, threshold: float, iterations: int = 10
+    Ts: np.ndarray, P_a: np.ndarray, P_q: np.ndarray, threshold: float, iterations: int = 10
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares refit on the inliers until the inlier set stops changing.
+    """Least-squares refit of S hypotheses (S, 4, 4) on their inliers until the inlier set stops changing.
 
-    A refit is only accepted if it raises the truncated score, so the result is never worse than T.
-    Returns the (4, 4) transform and its (M,) bool inliers.
+    A refit is only accepted if it raises the truncated score, so each result is never worse than its
+    hypothesis. Returns the (S, 4, 4) transforms and their (S, M) bool inliers.
     """
-    r = residuals(T, P_a, P_q)
-    score, inliers = truncated_score(r, threshold), r < threshold
+    Ts = np.array(Ts, dtype=np.float64)
+    r = batch_residuals(Ts, P_a, P_q)
+    scores, inliers = truncated_score(r, threshold), r < threshold
+    active = np.arange(len(Ts))
     for _ in range(iterations):
-        if inliers.sum() < MIN_CORRESPONDENCES:
+        active = active[inliers[active].sum(1) >= MIN_CORRESPONDENCES]
+        if len(active) == 0:
             break
-        T_new = kabsch(P_a[inliers], P_q[inliers])
-        r = residuals(T_new, P_a, P_q)
-        new_score = truncated_score(r, threshold)
-        if new_score <= score:
-            break
-        stable = np.array_equal(r < threshold, inliers)
-        T, score, inliers = T_new, new_score, r < threshold
-        if stable:
-            break
-    return T, inliers
+        shape = (len(active),) + P_a.shape
+        T_new = kabsch(np.broadcast_to(P_a, shape), np.broadcast_to(P_q, shape), inliers[active].astype(np.float64))
+        r = batch_residuals(T_new, P_a, P_q)
+        new_scores, new_inliers = truncated_score(r, threshold), r < threshold
+        better = new_scores > scores[active]
+        stable = np.all(new_inliers == inliers[active], axis=1)
+        accepted = active[better]
+        Ts[accepted], scores[accepted], inliers[accepted] = T_new[better], new_scores[better], new_inliers[better]
+        active = accepted[~stable[better]]
+    return Ts, inliers
 
 
 def confidence(inliers: np.ndarray, saturation: int) -> float:
@@ -136,9 +138,10 @@ def finish(
 ) -> RegistrationResult:
     """Refit ranked hypotheses (S, 4, 4), best first, and wrap the winner; fewer than 3 inliers is a
     failure. With S > 1 the refit runners-up come along as `hypotheses` for verification."""
-    refits = [refit(T, P_a, P_q, threshold) for T in Ts]
-    T, inliers = refits[0]
-    alternatives = np.stack([t for t, ok in refits if ok.sum() >= MIN_CORRESPONDENCES] or [T])
+    refits, refit_inliers = refit(Ts, P_a, P_q, threshold)
+    T, inliers = refits[0], refit_inliers[0]
+    alternatives = refits[refit_inliers.sum(1) >= MIN_CORRESPONDENCES]
+    alternatives = alternatives if len(alternatives) else T[None]
     if inliers.sum() < MIN_CORRESPONDENCES:
         return RegistrationResult.failure(
             f"no consistent hypothesis ({int(inliers.sum())} inliers < {MIN_CORRESPONDENCES})", len(P_a)

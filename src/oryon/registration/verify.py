@@ -56,52 +56,52 @@ class DepthEvidence:
         return self.colours[uv[:, 1], uv[:, 0]]
 
 
-def one_way_consistency(T: np.ndarray, src: DepthEvidence, dst: DepthEvidence,
-                        tolerance: float, colour_weight: float = 0.0, colour_sigma: float = 1.0) -> tuple[float, float]:
-    """Share of src's points that, moved by T (4, 4) into dst's camera, land on dst's observed object
-    surface (|z - depth| < tolerance mm, inside dst's mask), and share that land in dst's free space
-    (z < depth - tolerance). Both over all src points. With colour_weight c > 0 and colours in both
-    views, a point on the surface counts (1 - c) + c x its colour agreement exp(-d^2 / 2 colour_sigma^2)
-    instead of 1, d being the distance of the two standardised colours."""
-    if len(src.points) == 0:
-        return 0.0, 0.0
-    moved = transform_points(T, src.points)
+def one_way_consistency(Ts: np.ndarray, src: DepthEvidence, dst: DepthEvidence, tolerance: float,
+                        colour_weight: float = 0.0, colour_sigma: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """For each of S poses (S, 4, 4): the share of src's points that, moved into dst's camera, land on
+    dst's observed object surface (|z - depth| < tolerance mm, inside dst's mask), and the share that land
+    in dst's free space (z < depth - tolerance), both over all src points -> two (S,) arrays. With
+    colour_weight c > 0 and colours in both views, a point on the surface counts (1 - c) + c x its colour
+    agreement exp(-d^2 / 2 colour_sigma^2) instead of 1, d being the distance of the two standardised
+    colours."""
+    S, n = len(Ts), len(src.points)
+    if n == 0:
+        return np.zeros(S), np.zeros(S)
+    moved = transform_points(Ts, src.points)
     H, W = dst.depth.shape
-    front = moved[:, 2] > 1e-6
-    uv = np.full((len(moved), 2), -1, dtype=np.int64)
-    uv[front] = np.rint(project(moved[front], dst.K)).astype(np.int64)
-    inside = front & (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
-    idx = np.nonzero(inside)[0]
-    observed = dst.depth[uv[idx, 1], uv[idx, 0]].astype(np.float64)
-    z = moved[idx, 2]
+    pose, point = np.nonzero(moved[..., 2] > 1e-6)  # in front of the camera
+    uv = np.rint(project(moved[pose, point], dst.K)).astype(np.int64)
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+    pose, point, uv = pose[inside], point[inside], uv[inside]
+    observed = dst.depth[uv[:, 1], uv[:, 0]].astype(np.float64)
+    z = moved[pose, point, 2]
     seen = observed > 0
-    on_surface = seen & (np.abs(z - observed) < tolerance) & dst.mask[uv[idx, 1], uv[idx, 0]]
+    on_surface = seen & (np.abs(z - observed) < tolerance) & dst.mask[uv[:, 1], uv[:, 0]]
     in_free_space = seen & (z < observed - tolerance)
-    n = len(src.points)
-    on = float(on_surface.sum())
+    on = np.bincount(pose[on_surface], minlength=S).astype(np.float64)
     if colour_weight > 0 and src.point_colours is not None and dst.colours is not None:
-        hit = idx[on_surface]
-        d2 = np.sum((src.point_colours[hit] - dst.colours[uv[hit, 1], uv[hit, 0]]) ** 2, axis=1)
-        on = (1 - colour_weight) * on + colour_weight * float(np.exp(-d2 / (2 * colour_sigma**2)).sum())
-    return on / n, float(in_free_space.sum()) / n
+        hit = uv[on_surface]
+        d2 = np.sum((src.point_colours[point[on_surface]] - dst.colours[hit[:, 1], hit[:, 0]]) ** 2, axis=1)
+        agreement = np.bincount(pose[on_surface], weights=np.exp(-d2 / (2 * colour_sigma**2)), minlength=S)
+        on = (1 - colour_weight) * on + colour_weight * agreement
+    return on / n, np.bincount(pose[in_free_space], minlength=S) / n
 
 
-def consistency_score(T: np.ndarray, anchor: DepthEvidence, query: DepthEvidence, tolerance: float,
-                      free_space_weight: float, colour_weight: float = 0.0, colour_sigma: float = 1.0) -> float:
-    """Symmetric depth-consistency score of T_aq in [-w, 1]: mean over A -> Q (T) and Q -> A (T^-1) of
-    (share on the observed object surface, colour-weighted, see `one_way_consistency`) - w (share in
-    free space)."""
-    on_aq, free_aq = one_way_consistency(T, anchor, query, tolerance, colour_weight, colour_sigma)
-    on_qa, free_qa = one_way_consistency(invert_T(T), query, anchor, tolerance, colour_weight, colour_sigma)
+def consistency_scores(Ts: np.ndarray, anchor: DepthEvidence, query: DepthEvidence, tolerance: float,
+                       free_space_weight: float, colour_weight: float = 0.0, colour_sigma: float = 1.0) -> np.ndarray:
+    """(S,) symmetric depth-consistency scores of S poses T_aq (S, 4, 4), each in [-w, 1]: the mean over
+    A -> Q (T) and Q -> A (T^-1) of (share on the observed object surface, colour-weighted, see
+    `one_way_consistency`) - w (share in free space)."""
+    on_aq, free_aq = one_way_consistency(Ts, anchor, query, tolerance, colour_weight, colour_sigma)
+    on_qa, free_qa = one_way_consistency(invert_T(Ts), query, anchor, tolerance, colour_weight, colour_sigma)
     return 0.5 * ((on_aq - free_space_weight * free_aq) + (on_qa - free_space_weight * free_qa))
 
 
 def best_verified(Ts: np.ndarray, anchor: DepthEvidence, query: DepthEvidence, tolerance: float,
                   free_space_weight: float, colour_weight: float = 0.0,
                   colour_sigma: float = 1.0) -> tuple[int, np.ndarray]:
-    """Index of the best of S hypotheses (S, 4, 4) by `consistency_score`, and the (S,) scores."""
-    scores = np.array([consistency_score(T, anchor, query, tolerance, free_space_weight, colour_weight, colour_sigma)
-                       for T in Ts])
+    """Index of the best of S hypotheses (S, 4, 4) by `consistency_scores`, and the (S,) scores."""
+    scores = consistency_scores(Ts, anchor, query, tolerance, free_space_weight, colour_weight, colour_sigma)
     return int(np.argmax(scores)), scores
 
 
