@@ -10,10 +10,10 @@ import numpy as np
 from oryon.geometry import kabsch
 from oryon.registration.result import (
     RegistrationResult,
-    batch_residuals,
     distinct_best,
     check_correspondences,
     finish,
+    residuals,
     too_few,
     truncated_score,
 )
@@ -86,7 +86,7 @@ def ransac_kabsch(
         if len(idx) == 0:
             continue
         Ts = kabsch(P_a[idx], P_q[idx])
-        r = batch_residuals(Ts, P_a, P_q)
+        r = residuals(Ts, P_a, P_q)
         scores = truncated_score(r, threshold)
         # keep the num_hypotheses best samples so far (ties: the earlier sample first)
         pool_Ts, pool_scores = np.concatenate([best_Ts, Ts]), np.concatenate([best_scores, scores])

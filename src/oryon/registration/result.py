@@ -54,13 +54,8 @@ def too_few(P_a: np.ndarray) -> RegistrationResult | None:
 
 
 def residuals(T: np.ndarray, P_a: np.ndarray, P_q: np.ndarray) -> np.ndarray:
-    """(M,) distances |T(P_a) - P_q| in mm."""
-    return np.linalg.norm(transform_points(T, P_a) - P_q, axis=1)
-
-
-def batch_residuals(Ts: np.ndarray, P_a: np.ndarray, P_q: np.ndarray) -> np.ndarray:
-    """(S, M) residuals of S hypotheses (S, 4, 4)."""
-    return np.linalg.norm(transform_points(Ts, P_a) - P_q, axis=2)
+    """(M,) distances |T(P_a) - P_q| in mm for one pose (4, 4); (S, M) for S hypotheses (S, 4, 4)."""
+    return np.linalg.norm(transform_points(T, P_a) - P_q, axis=-1)
 
 
 def truncated_score(r: np.ndarray, threshold: float) -> np.ndarray:
@@ -93,7 +88,7 @@ def distinct_best(Ts: np.ndarray, scores: np.ndarray, P_a: np.ndarray, threshold
 
 def ranked_hypotheses(Ts: np.ndarray, P_a: np.ndarray, P_q: np.ndarray, threshold: float, count: int) -> np.ndarray:
     """The `count` best distinct of S hypotheses (S, 4, 4) by truncated score, best first."""
-    scores = truncated_score(batch_residuals(Ts, P_a, P_q), threshold)
+    scores = truncated_score(residuals(Ts, P_a, P_q), threshold)
     return Ts[distinct_best(Ts, scores, P_a, threshold, count)]
 
 
@@ -106,7 +101,7 @@ def refit(
     hypothesis. Returns the (S, 4, 4) transforms and their (S, M) bool inliers.
     """
     Ts = np.array(Ts, dtype=np.float64)
-    r = batch_residuals(Ts, P_a, P_q)
+    r = residuals(Ts, P_a, P_q)
     scores, inliers = truncated_score(r, threshold), r < threshold
     active = np.arange(len(Ts))
     for _ in range(iterations):
@@ -115,7 +110,7 @@ def refit(
             break
         shape = (len(active),) + P_a.shape
         T_new = kabsch(np.broadcast_to(P_a, shape), np.broadcast_to(P_q, shape), inliers[active].astype(np.float64))
-        r = batch_residuals(T_new, P_a, P_q)
+        r = residuals(T_new, P_a, P_q)
         new_scores, new_inliers = truncated_score(r, threshold), r < threshold
         better = new_scores > scores[active]
         stable = np.all(new_inliers == inliers[active], axis=1)
