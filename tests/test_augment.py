@@ -8,9 +8,9 @@ from oryon.data.augment import (REFERENCE_RGB, ColourAugmentConfig, draw_recolou
 from oryon.data.bop import BopDataset
 from oryon.data.descriptions import colour_name, dominant_colours
 from oryon.data.pairs import load_pairs, pairs_path
-from oryon.training.data import augmented_copies
+from oryon.training.data import PairFeatureDataset, augmented_copies, visible_objects
 from oryon.training.module import AugmentConfig, crop_around_target, crop_view
-from test_model import tiny_config
+from test_model import random_encoded, tiny_config
 from test_training import synthetic_batch
 from tiny_data import make_dataset, make_models
 
@@ -77,6 +77,53 @@ def test_augmented_copy_recolours_the_target_in_both_views_and_its_prompt(datase
         target = ds.mask_visib(scene, im, gt)
         assert np.array_equal(after[~target], before[~target])  # the rest of the image is untouched
         assert set(dominant_colours(after[target])) & new_words  # the pixels carry the prompt's new colour
+
+
+class _Encodings:
+    """A feature cache holding a distinct random encoding per image key and text per prompt."""
+
+    def __init__(self, cfg):
+        self.cfg, self.images, self.texts = cfg, {}, {}
+
+    def get_image(self, key):
+        return self.images.setdefault(key, random_encoded(self.cfg, 1, len(self.images)).to_dict())
+
+    def get_text(self, prompt):
+        return self.texts.setdefault(prompt, torch.randn(self.cfg.fusion.num_templates, self.cfg.fusion.text_dim))
+
+
+def test_prompt_switch_names_another_object_of_the_view_with_its_own_mask(dataset):
+    ds = BopDataset(dataset, "train")
+    pair = load_pairs(pairs_path(dataset, "train"))[0]
+    cfg = tiny_config()
+    s = cfg.output_size
+    seen = visible_objects(ds, pair.scene_a, pair.im_a, s, min_px_visib=20)
+    assert pair.gt_idx_a in [o["gt_idx"] for o in seen] and len(seen) == 2  # the box and the can
+    other = next(o for o in seen if o["gt_idx"] != pair.gt_idx_a)
+    other_id = ds.gt(pair.scene_a, pair.im_a)[other["gt_idx"]]["obj_id"]
+    assert other_id != pair.obj_id and other["prompts"][0] == ds.objects[other_id]["description"]
+    target = torch.zeros(1, s, s)
+    record = {"pair": pair, "copies": [{"key_a": "A", "key_q": "Q", "prompts": [pair.prompt]}],
+              "mask_a": target, "mask_q": target, "uv_a": np.zeros((3, 2), np.float32),
+              "uv_q": np.zeros((3, 2), np.float32), "others_a": [other], "others_q": []}
+    cache = _Encodings(cfg)
+    no_change = dict(hflip_prob=0.0, vflip_prob=0.0, copies=0, crop_tokens=0)
+    samples = PairFeatureDataset([record] * 40, cache, num_matches=16, augment=AugmentConfig(switch_prob=1.0, **no_change))
+    switched = 0
+    for sample in samples:
+        if torch.equal(sample["text"], cache.get_text(other["prompts"][0])):
+            switched += 1  # view A with itself, the other object's mask, its cells matching themselves
+            assert torch.equal(sample["enc_a"]["visual"], cache.get_image("A")["visual"])
+            assert torch.equal(sample["enc_q"]["visual"], sample["enc_a"]["visual"])
+            assert torch.equal(sample["mask_a"], other["mask"].float()) and torch.equal(sample["mask_q"], sample["mask_a"])
+            uv = sample["match_a"][sample["match_valid"]].long()
+            assert len(uv) == min(16, int(other["mask"].sum()))
+            assert other["mask"][0, uv[:, 1], uv[:, 0]].all() and torch.equal(sample["match_q"], sample["match_a"])
+        else:  # view Q has no other object: the pair's own sample
+            assert torch.equal(sample["text"], cache.get_text(pair.prompt)) and sample["mask_a"] is target
+    assert 10 < switched < 30  # either view, about half each
+    plain = PairFeatureDataset([record] * 10, cache, num_matches=16, augment=AugmentConfig(**no_change))
+    assert all(torch.equal(x["text"], cache.get_text(pair.prompt)) for x in plain)
 
 
 def test_crop_keeps_matches_on_their_features_and_drops_the_rest():

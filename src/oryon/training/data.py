@@ -4,7 +4,7 @@
 encoders, and the augmented copies of each pair (`oryon.data.augment`: photometric jitter, and the
 target recoloured in both views with its prompt rewritten), encodes every prompt variant
 (description and its synonym substitutions), and stores the GT correspondences of each pair on the
-output grid. `PairFeatureDataset` then serves the batch dict
+output grid; with prompt switching, also the masks and prompts of the other objects of each view. `PairFeatureDataset` then serves the batch dict
 documented in `oryon.training.module`.
 """
 from __future__ import annotations
@@ -20,7 +20,7 @@ from tqdm import tqdm
 from oryon.data.augment import draw_recolouring, photometric_jitter, recolour_prompt, rotate_hue
 from oryon.data.bop import BopDataset
 from oryon.data.images import resize_mask
-from oryon.data.pairs import Pair, gt_correspondences
+from oryon.data.pairs import Pair, gt_correspondences, object_prompt
 from oryon.io import atomic_write
 from oryon.model.oryon import pixels_to_grid
 from oryon.training.cache import FeatureCache
@@ -86,16 +86,33 @@ def _mask_on_grid(mask: np.ndarray, size: int) -> torch.Tensor:
     return torch.from_numpy(resize_mask(mask, (size, size)).astype(np.float32))[None]
 
 
+def visible_objects(ds: BopDataset, scene: int, im: int, out_size: int, min_visib_fract: float = 0.3,
+                    min_px_visib: int = 300) -> list[dict]:
+    """The objects seen well enough in one image (the pair sampler's thresholds), as prompt-switch
+    targets: {"gt_idx", "mask": (1, S, S) bool on the output grid, "prompts": its prompt variants}."""
+    found = []
+    for g, (ann, info) in enumerate(zip(ds.gt(scene, im), ds.gt_info(scene, im))):
+        if info["visib_fract"] >= min_visib_fract and info["px_count_visib"] >= min_px_visib:
+            meta = ds.objects.get(ann["obj_id"], {})
+            found.append({"gt_idx": g, "mask": _mask_on_grid(ds.mask_visib(scene, im, g), out_size).bool(),
+                          "prompts": prompt_variants(object_prompt(ds, ann["obj_id"]), meta)})
+    return found
+
+
 def prepare(ds: BopDataset, pairs: list[Pair], cache: FeatureCache, model, out_size: int,
             progress: bool = True, augment: AugmentConfig | None = None, seed: int = 0) -> list[dict]:
     """Fill the feature cache and compute per-pair targets. Returns one record per usable pair:
-    {"pair", "copies", "mask_a", "mask_q", "uv_a", "uv_q"} (uv on the S x S grid); "copies" lists
-    {"key_a", "key_q", "prompts"} of the original (first) and of each augmented copy."""
+    {"pair", "copies", "mask_a", "mask_q", "uv_a", "uv_q", "others_a", "others_q"} (uv on the S x S
+    grid); "copies" lists {"key_a", "key_q", "prompts"} of the original (first) and of each augmented
+    copy; "others_*" the `visible_objects` of that view but its target (empty without switching)."""
     keys = sorted({(p.scene_a, p.im_a) for p in pairs} | {(p.scene_q, p.im_q) for p in pairs})
     extra = {p.pair_id: augmented_copies(ds, p, augment, seed) for p in pairs}
     images = [(image_key(k), (lambda k=k: ds.rgb(*k))) for k in keys]
     images += [(c[f"key_{v}"], c[f"load_{v}"]) for cs in extra.values() for c in cs for v in "aq"]
     cache.fill_images(model.image_encoder, images, progress=progress)
+    switching = augment is not None and augment.switch_prob > 0
+    visible = {k: visible_objects(ds, *k, out_size) for k in tqdm(keys, desc="object masks", disable=not progress)
+               } if switching else {}
     records = []
     for p in tqdm(pairs, desc="GT matches", disable=not progress):
         key = hashlib.sha1(repr((p.scene_a, p.im_a, p.gt_idx_a, p.scene_q, p.im_q, p.gt_idx_q)).encode()).hexdigest()[:10]
@@ -117,8 +134,12 @@ def prepare(ds: BopDataset, pairs: list[Pair], cache: FeatureCache, model, out_s
             "mask_a": _mask_on_grid(mask_a, out_size), "mask_q": _mask_on_grid(mask_q, out_size),
             "uv_a": pixels_to_grid(t["uv_a"].astype(np.float32), mask_a.shape, (out_size, out_size)),
             "uv_q": pixels_to_grid(t["uv_q"].astype(np.float32), mask_q.shape, (out_size, out_size)),
+            "others_a": [o for o in visible.get((p.scene_a, p.im_a), []) if o["gt_idx"] != p.gt_idx_a],
+            "others_q": [o for o in visible.get((p.scene_q, p.im_q), []) if o["gt_idx"] != p.gt_idx_q],
         })
-    cache.fill_texts(model.text_encoder, sorted({s for r in records for c in r["copies"] for s in c["prompts"]}))
+    prompts = {s for r in records for c in r["copies"] for s in c["prompts"]}
+    prompts |= {s for objects in visible.values() for o in objects for s in o["prompts"]}
+    cache.fill_texts(model.text_encoder, sorted(prompts))
     return records
 
 
@@ -127,7 +148,9 @@ class PairFeatureDataset(Dataset):
 
     Each access samples one copy of the pair (the original or an augmented one), `num_matches` GT
     matches (padded when fewer), one prompt variant (synonym substitution) and, when `augment`,
-    random flips per view.
+    random flips per view. With probability `augment.switch_prob` it is instead a prompt switch: one
+    view paired with itself, prompted with another object of that view, whose mask is the target and
+    whose cells match themselves (the flips make that a real correspondence task).
     """
 
     def __init__(self, records: list[dict], cache: FeatureCache, num_matches: int = 256,
@@ -155,12 +178,22 @@ class PairFeatureDataset(Dataset):
         valid = np.zeros(self.num_matches, bool)
         match_a[: len(idx)], match_q[: len(idx)], valid[: len(idx)] = r["uv_a"][idx], r["uv_q"][idx], True
         copy = r["copies"][rng.integers(len(r["copies"]))]
-        prompts = copy["prompts"]
+        keys, prompts, masks = (copy["key_a"], copy["key_q"]), copy["prompts"], (r["mask_a"], r["mask_q"])
+        # no draw without switching, so that earlier recipes sample as before
+        switch = self.augment is not None and self.augment.switch_prob > 0 and rng.random() < self.augment.switch_prob
+        view = "aq"[rng.integers(2)] if switch else ""
+        if switch and r[f"others_{view}"]:
+            other = r[f"others_{view}"][rng.integers(len(r[f"others_{view}"]))]
+            keys, prompts, masks = (copy[f"key_{view}"],) * 2, other["prompts"], (other["mask"].float(),) * 2
+            cells = torch.nonzero(other["mask"][0]).numpy()[:, ::-1].astype(np.float32)  # (n, 2) as (u, v)
+            idx = rng.choice(len(cells), min(len(cells), self.num_matches), replace=False)
+            valid[:] = False
+            match_a[: len(idx)], match_q[: len(idx)], valid[: len(idx)] = cells[idx], cells[idx], True
         prompt = prompts[0] if len(prompts) == 1 or rng.random() < 0.5 else prompts[1 + rng.integers(len(prompts) - 1)]
         sample = {
-            "enc_a": self.cache.get_image(copy["key_a"]), "enc_q": self.cache.get_image(copy["key_q"]),
+            "enc_a": self.cache.get_image(keys[0]), "enc_q": self.cache.get_image(keys[1]),
             "text": self.cache.get_text(prompt),
-            "mask_a": r["mask_a"], "mask_q": r["mask_q"],
+            "mask_a": masks[0], "mask_q": masks[1],
             "match_a": torch.from_numpy(match_a), "match_q": torch.from_numpy(match_q),
             "match_valid": torch.from_numpy(valid),
         }

@@ -70,6 +70,10 @@ class AugmentConfig:
     crop_tokens: int = setting(12, ge=0)
     crop_target_prob: float = setting(0.7, ge=0.0, le=1.0)  # else the crop is anywhere (maybe no target)
     full_epochs: int = setting(1, ge=0)
+    # Prompt switching: a sample names another object visible in one view of the pair, as a pair of
+    # that view with itself. The pair's own target is usually the only object its two scenes share,
+    # so without it the prompt rarely decides between the objects of one image.
+    switch_prob: float = setting(0.0, ge=0.0, le=1.0)
 
     def __post_init__(self) -> None:
         validate_settings(self)
