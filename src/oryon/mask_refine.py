@@ -28,7 +28,7 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from oryon.data.descriptions import colour_names, prompt_colour_words
+from oryon.data.descriptions import COLOUR_WORDS, colour_codes, prompt_colour_words
 from oryon.data.view import View
 from oryon.settings import setting, validate_settings
 
@@ -73,7 +73,7 @@ class MaskRefineConfig:
     cover_weight: (joint) exponent of the share of the network's probability mass a hypothesis covers,
         so that a part (one fruit) does not win over its whole object on colour alone.
     prompt_colour_weight: (joint) exponent of the share of a hypothesis's pixels whose colour word
-        (`colour_names`) is one the prompt names ("red and white mug": red or white pixels), in both
+        (`oryon.data.descriptions.colour_names`) is one the prompt names ("red and white mug": red or white pixels), in both
         views; prompts without colour words leave the score as it is. Training-free, so it transfers
         to objects the network never saw.
     pose_check, pose_check_weight, pose_check_accept: (joint, in `OryonPipeline`) the pipeline
@@ -251,10 +251,14 @@ def rgbd_segments(depth: np.ndarray, K: np.ndarray, cfg: MaskRefineConfig) -> Se
         close = np.abs(depth[nv, nu] - z) <= cfg.depth_jump * np.minimum(depth[nv, nu], z)
         labels[rim] = np.where(close, labels[nv, nu], NOT_SEGMENTED)
 
-    ids = np.arange(n_seg)
-    lo = np.stack([ndimage.minimum(points[..., k], labels, ids) for k in range(3)], axis=-1).reshape(n_seg, 3)
-    hi = np.stack([ndimage.maximum(points[..., k], labels, ids) for k in range(3)], axis=-1).reshape(n_seg, 3)
-    structure = np.linalg.norm(hi - lo, axis=-1) > cfg.max_segment_mm
+    structure = np.zeros(n_seg, bool)
+    if n_seg:  # 3D bounding box of each segment: its points sorted by label, reduced per run
+        order = np.argsort(labels, axis=None, kind="stable")
+        order = order[labels.flat[order] >= 0]
+        starts = np.flatnonzero(np.r_[True, np.diff(labels.flat[order]) > 0])
+        seg_points = points.reshape(-1, 3)[order]
+        extent = np.maximum.reduceat(seg_points, starts) - np.minimum.reduceat(seg_points, starts)
+        structure = np.linalg.norm(extent, axis=-1) > cfg.max_segment_mm
     return Segments(labels, plane, structure, points)
 
 
@@ -424,7 +428,7 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     for prob, rgb, s, hs in zip(probs, rgbs, segments, hyps):
         pixels = [(s.labels >= 0) & keep[np.maximum(s.labels, 0)] for keep in hs]
         mass = max(float(prob[prob >= cfg.joint_min_prob].sum()), 1e-6)
-        named = np.isin(colour_names(rgb), list(words)).reshape(rgb.shape[:2]) if words else None
+        named = np.isin(colour_codes(rgb), [COLOUR_WORDS.index(w) for w in words]).reshape(rgb.shape[:2]) if words else None
         described.append((np.array([prob[m].mean() for m in pixels]),
                           np.array([colour_histogram(rgb[m]) for m in pixels]),
                           np.array([max(principal_extents(s.points[m])[0], 1e-3) for m in pixels]),

@@ -19,8 +19,8 @@ def prompt_colour_words(prompt: str) -> set[str]:
     return {w.lower() for w in COLOUR_WORD.findall(prompt)}
 
 
-def colour_names(rgb: np.ndarray) -> np.ndarray:
-    """Basic colour words of (N, 3) uint8 RGB colours (HSV rules) -> (N,) str array."""
+def colour_codes(rgb: np.ndarray) -> np.ndarray:
+    """Basic colour words of (N, 3) uint8 RGB colours (HSV rules) as (N,) indices into COLOUR_WORDS."""
     c = np.asarray(rgb, dtype=np.float64).reshape(-1, 3) / 255.0
     v, lo = c.max(1), c.min(1)
     s = np.where(v > 0, (v - lo) / np.where(v > 0, v, 1), 0.0)
@@ -28,13 +28,19 @@ def colour_names(rgb: np.ndarray) -> np.ndarray:
     r, g, b = ((v - c[:, k]) / span for k in range(3))
     h = np.where(c[:, 0] == v, b - g, np.where(c[:, 1] == v, 2.0 + r - b, 4.0 + g - r))
     h = np.where(v > lo, (h / 6.0) % 1.0, 0.0) * 360
+    code = {w: i for i, w in enumerate(COLOUR_WORDS)}
     hue_bands = np.array([12, 40, 70, 165, 255, 290, 340, 361])
-    hue_words = np.array(["red", "orange", "yellow", "green", "blue", "purple", "pink", "red"])
+    hue_words = np.array([code[w] for w in ("red", "orange", "yellow", "green", "blue", "purple", "pink", "red")])
     words = hue_words[np.minimum(np.searchsorted(hue_bands, h, side="right"), len(hue_bands) - 1)]
-    words = np.where((10 <= h) & (h < 45) & (v < 0.6), "brown", words)
-    words = np.where((15 <= h) & (h < 70) & (s < 0.35) & (v > 0.7), "beige", words)
-    words = np.where(s < 0.15, np.where(v > 0.78, "white", "grey"), words)
-    return np.where(v < 0.18, "black", words).astype(str)
+    words = np.where((10 <= h) & (h < 45) & (v < 0.6), code["brown"], words)
+    words = np.where((15 <= h) & (h < 70) & (s < 0.35) & (v > 0.7), code["beige"], words)
+    words = np.where(s < 0.15, np.where(v > 0.78, code["white"], code["grey"]), words)
+    return np.where(v < 0.18, code["black"], words)
+
+
+def colour_names(rgb: np.ndarray) -> np.ndarray:
+    """Basic colour words of (N, 3) uint8 RGB colours (HSV rules) -> (N,) str array."""
+    return np.array(COLOUR_WORDS)[colour_codes(rgb)]
 
 
 def colour_name(rgb: np.ndarray) -> str:
