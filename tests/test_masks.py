@@ -243,6 +243,42 @@ def test_joint_refinement_follows_the_colour_words_of_the_prompt(scene):
     assert np.array_equal(*masks)
 
 
+def test_size_words_prefer_hypotheses_of_that_size():
+    from oryon.mask_refine import size_word_fit, visible_diameter
+
+    rng = np.random.default_rng(0)
+    box = rng.uniform(0, 1, (2000, 3)) * [200.0, 60.0, 20.0]  # a 200 x 60 x 20 mm box, turned
+    R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    assert abs(visible_diameter(box @ R.T + 500) - np.linalg.norm([200, 60, 20]) * 0.96) < 8  # 2nd-98th percentile
+    assert size_word_fit("small", 100.0) == 1.0 and size_word_fit("small", 240.0) == 0.5
+    assert size_word_fit("large", 400.0) == 1.0 and size_word_fit("large", 175.0) == 0.5
+    assert size_word_fit(None, 5.0) == 1.0 and size_word_fit("large", 0.0) == 0.02
+
+
+def test_joint_refinement_follows_the_size_word_of_the_prompt(scene):
+    # the network is equally sure of the mug and the larger wine bottle beside it (colour and cover, the
+    # share of probability mass, which favours the bottle, left out); "small" / "large" decide
+    from oryon.mask_refine import visible_diameter
+
+    mug, bottle = scene.masks_visib[0], scene.masks_visib[1]
+    points = scene.depth > 0
+    assert visible_diameter(_points(scene, mug & points)) < visible_diameter(_points(scene, bottle & points))
+    prob = _blob_on(scene.masks_visib, [0.5, 0.5, 0.02])
+    views = (_view(scene), _view(scene))
+    no_colour = MaskRefineConfig(colour_weight=0.0, prompt_colour_weight=0.0, cover_weight=0.0)
+    for word, target, other in (("small", mug, bottle), ("large", bottle, mug)):
+        mask, _ = refine_pair((prob, prob), views, 0.3, no_colour, prompt=f"{word} object")
+        assert mask_iou(mask, target) > 0.8 and mask_iou(mask, other) < 0.15, word
+    off = MaskRefineConfig(colour_weight=0.0, prompt_colour_weight=0.0, cover_weight=0.0, prompt_size_weight=0.0)
+    masks = [refine_pair((prob, prob), views, 0.3, off, prompt=f"{w} object")[0] for w in ("small", "large")]
+    assert np.array_equal(*masks)
+
+
+def _points(scene, mask):
+    from oryon.geometry import backproject
+    return backproject(scene.depth, scene.K, mask)[0]
+
+
 def test_pose_check_picks_the_hypotheses_that_agree_on_a_pose(catalog_models, scene):
     # colour words and histograms left out: the pair score alone prefers the mug in the anchor with
     # the box in the query (the network is surer of the box there); registration cannot put the mug

@@ -28,7 +28,7 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from oryon.data.descriptions import COLOUR_WORDS, colour_codes, prompt_colour_words
+from oryon.data.descriptions import COLOUR_WORDS, SIZE_WORDS_MM, colour_codes, prompt_colour_words, prompt_size_word
 from oryon.data.view import View
 from oryon.settings import setting, validate_settings
 
@@ -76,6 +76,9 @@ class MaskRefineConfig:
         (`oryon.data.descriptions.colour_names`) is one the prompt names ("red and white mug": red or white pixels), in both
         views; prompts without colour words leave the score as it is. Training-free, so it transfers
         to objects the network never saw.
+    prompt_size_weight: (joint) exponent of how well a hypothesis's visible size fits the prompt's
+        size word ("small": diameter below SIZE_WORDS_MM["small"], "large": above SIZE_WORDS_MM["large"];
+        `size_word_fit`), in both views; training-free like the colour words.
     pose_check, pose_check_weight, pose_check_accept: (joint, in `OryonPipeline`) the pipeline
         estimates the pose with the best distinct hypothesis pairs in turn, up to `pose_check` of them
         or until one's pose confidence reaches `pose_check_accept`, and keeps the one whose pair score
@@ -107,6 +110,7 @@ class MaskRefineConfig:
     cluster_mm: float = setting(80.0, ge=0.0)
     cover_weight: float = setting(0.5, ge=0.0)
     prompt_colour_weight: float = setting(0.25, ge=0.0)
+    prompt_size_weight: float = setting(1.0, ge=0.0)
     pose_check: int = setting(4, ge=1)
     pose_check_weight: float = setting(0.5, ge=0.0)
     pose_check_accept: float = setting(0.3, ge=0.0)
@@ -335,6 +339,28 @@ def principal_extents(points: np.ndarray) -> np.ndarray:
     return 2 * np.sqrt(np.maximum(np.linalg.eigvalsh(np.cov(points.T))[::-1], 0))
 
 
+def visible_diameter(points: np.ndarray) -> float:
+    """Diagonal (mm) of the box of (N, 3) points along their principal axes, from the 2nd to the 98th
+    percentile of each (stray depth at the rim must not make an object large)."""
+    if len(points) < 3:
+        return 0.0
+    centred = points - points.mean(axis=0)
+    along = centred @ np.linalg.svd(centred, full_matrices=False)[2].T
+    lo, hi = np.percentile(along, [2, 98], axis=0)
+    return float(np.linalg.norm(hi - lo))
+
+
+def size_word_fit(word: str | None, diameter_mm: float) -> float:
+    """1 where a visible diameter agrees with the prompt's size word (or there is none); else the ratio
+    by which it misses the word's bound: SIZE_WORDS_MM["small"] / d above it, d / SIZE_WORDS_MM["large"]
+    below it, at least 0.02. Occlusion only shrinks what is seen, so "large" is judged softly."""
+    if word == "small":
+        return min(1.0, SIZE_WORDS_MM["small"] / max(diameter_mm, 1e-6))
+    if word == "large":
+        return max(min(1.0, diameter_mm / SIZE_WORDS_MM["large"]), 0.02)
+    return 1.0
+
+
 def segment_adjacency(segments: Segments, touch_mm: float, gap_px: int = 2):
     """(n, n) sparse graph of segments that touch: pixels up to gap_px apart on the image grid, of
     two segments, whose 3D points are closer than touch_mm (a crease, not a depth jump)."""
@@ -410,7 +436,8 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     probability, colour the Bhattacharyya coefficient of the colour histograms, size the ratio of the
     largest 3D extents and cover the share of the view's probability mass (over pixels of probability
     >= cfg.joint_min_prob) inside the hypothesis; times (named_a named_q)^prompt_colour_weight, with
-    named the share of the hypothesis's pixels of a colour the prompt names (`named_colour_share`).
+    named the share of the hypothesis's pixels of a colour the prompt names (`named_colour_share`);
+    times (fit_a fit_q)^prompt_size_weight, fit the hypothesis's `size_word_fit` to the prompt's size word.
     A view without hypotheses falls back to `select_segments` in both views (one pair, score 0).
     """
     stats = [_segment_stats(p, s, threshold, cfg) for p, s in zip(probs, segments)]
@@ -424,6 +451,7 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     if any(len(h) == 0 for h in hyps):
         return [(0.0, *(select_segments(p, s, threshold, cfg) for p, s in zip(probs, segments)))]
     words = prompt_colour_words(prompt) if prompt and cfg.prompt_colour_weight > 0 else set()
+    size_word = prompt_size_word(prompt) if prompt and cfg.prompt_size_weight > 0 else None
     described = []
     for prob, rgb, s, hs in zip(probs, rgbs, segments, hyps):
         pixels = [(s.labels >= 0) & keep[np.maximum(s.labels, 0)] for keep in hs]
@@ -433,13 +461,16 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
                           np.array([colour_histogram(rgb[m]) for m in pixels]),
                           np.array([max(principal_extents(s.points[m])[0], 1e-3) for m in pixels]),
                           np.array([max(float(prob[m].sum()) / mass, 0.01) for m in pixels]),
-                          np.array([named_colour_share(named, m) if words else 1.0 for m in pixels])))
-    (p_a, h_a, e_a, c_a, n_a), (p_q, h_q, e_q, c_q, n_q) = described
+                          np.array([named_colour_share(named, m) if words else 1.0 for m in pixels]),
+                          np.array([size_word_fit(size_word, visible_diameter(s.points[m])) if size_word else 1.0
+                                    for m in pixels])))
+    (p_a, h_a, e_a, c_a, n_a, z_a), (p_q, h_q, e_q, c_q, n_q, z_q) = described
     colour = np.sqrt(h_a[:, None] * h_q[None]).sum(-1)  # Bhattacharyya coefficient (ka, kq)
     size = np.minimum(e_a[:, None], e_q[None]) / np.maximum(e_a[:, None], e_q[None])
     score = (p_a[:, None] * p_q[None] * colour ** cfg.colour_weight * size ** cfg.size_weight
              * (c_a[:, None] * c_q[None]) ** cfg.cover_weight
-             * (n_a[:, None] * n_q[None]) ** cfg.prompt_colour_weight)
+             * (n_a[:, None] * n_q[None]) ** cfg.prompt_colour_weight
+             * (z_a[:, None] * z_q[None]) ** cfg.prompt_size_weight)
     ranked, seen = [], set()
     for k in np.argsort(-score, axis=None, kind="stable"):
         ia, iq = np.unravel_index(k, score.shape)

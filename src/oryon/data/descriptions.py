@@ -11,12 +11,21 @@ COLOUR_WORDS = ["white", "black", "grey", "red", "orange", "yellow", "green", "b
 
 
 
+# an object is called small / large when its bounding-box diagonal is below / above this (mm)
+SIZE_WORDS_MM = {"small": 120.0, "large": 350.0}
+SIZE_WORD = re.compile(r"\b(small|large)\b", re.I)
 COLOUR_WORD = re.compile(r"\b(" + "|".join(COLOUR_WORDS) + r")\b", re.I)  # a colour word in a prompt
 
 
 def prompt_colour_words(prompt: str) -> set[str]:
     """The colour words a prompt names ("red and white small mug" -> {"red", "white"})."""
     return {w.lower() for w in COLOUR_WORD.findall(prompt)}
+
+
+def prompt_size_word(prompt: str) -> str | None:
+    """The size word a prompt says ("small red mug" -> "small"), None without one."""
+    found = SIZE_WORD.search(prompt)
+    return found.group(1).lower() if found else None
 
 
 def colour_codes(rgb: np.ndarray) -> np.ndarray:
@@ -61,7 +70,7 @@ def describe(name: str, size_mm: np.ndarray, colours: list[str], patterned: bool
     """(description, misleading description): colour + size / shape words + name, and a wrong version."""
     w, d, h = size_mm
     diameter = float(np.linalg.norm(size_mm))
-    size = "small" if diameter < 120 else "large" if diameter > 350 else ""
+    size = "small" if diameter < SIZE_WORDS_MM["small"] else "large" if diameter > SIZE_WORDS_MM["large"] else ""
     shape = "tall" if h > 1.8 * max(w, d) else "flat" if h < 0.2 * min(w, d) else ""
     colour = " and ".join(colours)
     desc = " ".join(x for x in (size, colour, "patterned" if patterned else "", shape, name.lower()) if x)
