@@ -12,7 +12,8 @@ for s in 0 99; do
     tag=$( [ "$m" = lite ] && echo new || echo old )
     [ -f "$R/$tag-s$s.json" ] || $P scripts/eval_masks.py data/bench$s --model "$m" --pairs 200 \
       --config mask_refine=none --config mask_refine=depth --config mask_refine=joint \
-      --config "mask_refine=joint mask_refinement.prompt_colour_weight=0" --json "$R/$tag-s$s.json"
+      --config "mask_refine=joint mask_refinement.prompt_colour_weight=0" \
+      --config "mask_refine=joint mask_refinement.prompt_size_weight=0" --json "$R/$tag-s$s.json"
     for refine in joint depth; do
       [ -f "$R/s$s-$tag-$refine-pred/summary.json" ] || $O evaluate data/bench$s --out "$R/s$s-$tag-$refine-pred" \
         --prior predicted --workers 2 --set pipeline.model="$m" --set pipeline.mask_refine=$refine > "$R/s$s-$tag-$refine-pred.log" 2>&1

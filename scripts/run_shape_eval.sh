@@ -43,6 +43,10 @@ for prior in oracle predicted; do
     done < <(configs)
   done
 done
+for s in 0 99; do  # the default without the prompt's size words in joint refinement (the session-6 default)
+  ev s$s-nosize-pred bench$s --prior predicted --set pipeline.mask_refinement.prompt_size_weight=0
+  ev n$s-nosize-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.prompt_size_weight=0
+done
 for s in 0 99; do  # the default without the pose check of the joint mask hypotheses
   ev s$s-nopc-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check=1
   ev n$s-nopc-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.pose_check=1
