@@ -28,7 +28,8 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from oryon.data.descriptions import COLOUR_WORDS, SIZE_WORDS_MM, colour_codes, prompt_colour_words, prompt_size_word
+from oryon.data.descriptions import (COLOUR_WORDS, SIZE_WORDS_MM, colour_codes, prompt_colour_words,
+                                    prompt_size_word)
 from oryon.data.view import View
 from oryon.settings import setting, validate_settings
 
@@ -73,8 +74,8 @@ class MaskRefineConfig:
     cover_weight: (joint) exponent of the share of the network's probability mass a hypothesis covers,
         so that a part (one fruit) does not win over its whole object on colour alone.
     prompt_colour_weight: (joint) exponent of the share of a hypothesis's pixels whose colour word
-        (`oryon.data.descriptions.colour_names`) is one the prompt names ("red and white mug": red or white pixels), in both
-        views; prompts without colour words leave the score as it is. Training-free, so it transfers
+        (`oryon.data.descriptions.colour_names`) is one the prompt names ("red and white mug": red or
+        white pixels), in both views; prompts without colour words leave the score as it is. Training-free, so it transfers
         to objects the network never saw.
     prompt_size_weight: (joint) exponent of how well a hypothesis's visible size fits the prompt's
         size word ("small": diameter below SIZE_WORDS_MM["small"], "large": above SIZE_WORDS_MM["large"];
@@ -456,7 +457,8 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     for prob, rgb, s, hs in zip(probs, rgbs, segments, hyps):
         pixels = [(s.labels >= 0) & keep[np.maximum(s.labels, 0)] for keep in hs]
         mass = max(float(prob[prob >= cfg.joint_min_prob].sum()), 1e-6)
-        named = np.isin(colour_codes(rgb), [COLOUR_WORDS.index(w) for w in words]).reshape(rgb.shape[:2]) if words else None
+        named = (np.isin(colour_codes(rgb), [COLOUR_WORDS.index(w) for w in words]).reshape(rgb.shape[:2])
+                 if words else None)
         described.append((np.array([prob[m].mean() for m in pixels]),
                           np.array([colour_histogram(rgb[m]) for m in pixels]),
                           np.array([max(principal_extents(s.points[m])[0], 1e-3) for m in pixels]),

@@ -4,8 +4,8 @@
 encoders, and the augmented copies of each pair (`oryon.data.augment`: photometric jitter, and the
 target recoloured in both views with its prompt rewritten), encodes every prompt variant
 (description and its synonym substitutions), and stores the GT correspondences of each pair on the
-output grid; with prompt switching, also the masks and prompts of the other objects of each view. `PairFeatureDataset` then serves the batch dict
-documented in `oryon.training.module`.
+output grid; with prompt switching, also the masks and prompts of the other objects of each view.
+`PairFeatureDataset` then serves the batch dict documented in `oryon.training.module`.
 """
 from __future__ import annotations
 
