@@ -28,7 +28,7 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from oryon.data.descriptions import (COLOUR_WORDS, SIZE_WORDS_MM, colour_codes, prompt_colour_words,
+from oryon.data.descriptions import (COLOUR_CODE, SIZE_WORDS_MM, colour_codes, prompt_colour_words,
                                     prompt_size_word)
 from oryon.data.view import View
 from oryon.settings import setting, validate_settings
@@ -457,7 +457,7 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     for prob, rgb, s, hs in zip(probs, rgbs, segments, hyps):
         pixels = [(s.labels >= 0) & keep[np.maximum(s.labels, 0)] for keep in hs]
         mass = max(float(prob[prob >= cfg.joint_min_prob].sum()), 1e-6)
-        named = (np.isin(colour_codes(rgb), [COLOUR_WORDS.index(w) for w in words]).reshape(rgb.shape[:2])
+        named = (np.isin(colour_codes(rgb), [COLOUR_CODE[w] for w in words]).reshape(rgb.shape[:2])
                  if words else None)
         described.append((np.array([prob[m].mean() for m in pixels]),
                           np.array([colour_histogram(rgb[m]) for m in pixels]),

@@ -11,6 +11,8 @@ COLOUR_WORDS = ["white", "black", "grey", "red", "orange", "yellow", "green", "b
 
 
 
+COLOUR_CODE = {w: i for i, w in enumerate(COLOUR_WORDS)}  # word -> its index, as `colour_codes` gives
+
 # an object is called small / large when its bounding-box diagonal is below / above this (mm)
 SIZE_WORDS_MM = {"small": 120.0, "large": 350.0}
 SIZE_WORD = re.compile(r"\b(small|large)\b", re.I)
@@ -37,7 +39,7 @@ def colour_codes(rgb: np.ndarray) -> np.ndarray:
     r, g, b = ((v - c[:, k]) / span for k in range(3))
     h = np.where(c[:, 0] == v, b - g, np.where(c[:, 1] == v, 2.0 + r - b, 4.0 + g - r))
     h = np.where(v > lo, (h / 6.0) % 1.0, 0.0) * 360
-    code = {w: i for i, w in enumerate(COLOUR_WORDS)}
+    code = COLOUR_CODE
     hue_bands = np.array([12, 40, 70, 165, 255, 290, 340, 361])
     hue_words = np.array([code[w] for w in ("red", "orange", "yellow", "green", "blue", "purple", "pink", "red")])
     words = hue_words[np.minimum(np.searchsorted(hue_bands, h, side="right"), len(hue_bands) - 1)]

@@ -102,6 +102,14 @@ def _truncated(bbox: list[int], width: int, height: int) -> bool:
     return x <= 0 or y <= 0 or x + w >= width or y + h >= height
 
 
+MIN_VISIB_FRACT, MIN_PX_VISIB = 0.3, 300  # an annotation seen less than this is not used
+
+
+def visible_enough(info: dict, min_visib_fract: float = MIN_VISIB_FRACT, min_px_visib: int = MIN_PX_VISIB) -> bool:
+    """Whether a BOP gt_info entry shows its object enough: visible fraction and visible pixels."""
+    return info["visib_fract"] >= min_visib_fract and info["px_count_visib"] >= min_px_visib
+
+
 def _occurrences(dataset: BopDataset, min_visib_fract: float, min_px_visib: int, allow_truncated: bool
                  ) -> dict[int, list[tuple]]:
     """obj_id -> [(scene, im, gt_idx)] of annotations visible enough to be used."""
@@ -113,7 +121,7 @@ def _occurrences(dataset: BopDataset, min_visib_fract: float, min_px_visib: int,
             for g, ann in enumerate(dataset.gt(s, im)):
                 if infos:
                     info = infos[g]
-                    if info["visib_fract"] < min_visib_fract or info["px_count_visib"] < min_px_visib:
+                    if not visible_enough(info, min_visib_fract, min_px_visib):
                         continue
                     if not allow_truncated:
                         size = size or dataset.mask_visib(s, im, g).shape[::-1]
@@ -123,8 +131,8 @@ def _occurrences(dataset: BopDataset, min_visib_fract: float, min_px_visib: int,
     return occ
 
 
-def sample_pairs(dataset: BopDataset, n: int, seed: int = 0, min_matches: int = 100, min_visib_fract: float = 0.3,
-                 min_px_visib: int = 300, prompts: dict[int, str] | None = None, max_dist_mm: float = 2.0,
+def sample_pairs(dataset: BopDataset, n: int, seed: int = 0, min_matches: int = 100,
+                 min_visib_fract: float = MIN_VISIB_FRACT, min_px_visib: int = MIN_PX_VISIB, prompts: dict[int, str] | None = None, max_dist_mm: float = 2.0,
                  allow_truncated: bool = False, max_tries_factor: int = 20) -> list[Pair]:
     """Sample n pairs as in supp. Sec. 3: a random object O, a random anchor image A showing O, a random
     query image Q showing O from a different scene; T_aq = T_q T_a^-1. Pairs with fewer than

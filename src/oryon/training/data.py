@@ -20,7 +20,7 @@ from tqdm import tqdm
 from oryon.data.augment import draw_recolouring, photometric_jitter, recolour_prompt, rotate_hue
 from oryon.data.bop import BopDataset
 from oryon.data.images import resize_mask
-from oryon.data.pairs import Pair, gt_correspondences, object_prompt
+from oryon.data.pairs import MIN_PX_VISIB, MIN_VISIB_FRACT, Pair, gt_correspondences, object_prompt, visible_enough
 from oryon.io import atomic_write
 from oryon.model.oryon import pixels_to_grid
 from oryon.training.cache import FeatureCache
@@ -86,13 +86,13 @@ def _mask_on_grid(mask: np.ndarray, size: int) -> torch.Tensor:
     return torch.from_numpy(resize_mask(mask, (size, size)).astype(np.float32))[None]
 
 
-def visible_objects(ds: BopDataset, scene: int, im: int, out_size: int, min_visib_fract: float = 0.3,
-                    min_px_visib: int = 300) -> list[dict]:
+def visible_objects(ds: BopDataset, scene: int, im: int, out_size: int, min_visib_fract: float = MIN_VISIB_FRACT,
+                    min_px_visib: int = MIN_PX_VISIB) -> list[dict]:
     """The objects seen well enough in one image (the pair sampler's thresholds), as prompt-switch
     targets: {"gt_idx", "mask": (1, S, S) bool on the output grid, "prompts": its prompt variants}."""
     found = []
     for g, (ann, info) in enumerate(zip(ds.gt(scene, im), ds.gt_info(scene, im))):
-        if info["visib_fract"] >= min_visib_fract and info["px_count_visib"] >= min_px_visib:
+        if visible_enough(info, min_visib_fract, min_px_visib):
             meta = ds.objects.get(ann["obj_id"], {})
             found.append({"gt_idx": g, "mask": _mask_on_grid(ds.mask_visib(scene, im, g), out_size).bool(),
                           "prompts": prompt_variants(object_prompt(ds, ann["obj_id"]), meta)})
