@@ -4,7 +4,8 @@
 
 The paper preset runs with random weights (no CLIP / Swin weights can be had offline): its timings
 are those of the real architecture (CLIP ViT-L/14-336 + Swin-B), its poses are meaningless. It is
-timed per encoder precision (``--dtypes``, forced, whatever "auto" would pick here) and with the
+timed per encoder precision (``--dtypes``, forced, whatever "auto" would pick here; lite in fp32 and in
+"auto", which runs its text encoder in bf16 where the CPU does so natively) and with the
 text embeddings of the prompt computed (a new prompt) or taken from the per-prompt cache (the same
 prompt on the next pair). Training cost is read from runs/train-lite/train_log.json when present.
 """
@@ -92,11 +93,11 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--presets", nargs="+", default=["lite", "paper"])
     ap.add_argument("--dtypes", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"],
-                    help="encoder precisions to time for the paper preset (lite: fp32)")
+                    help="encoder precisions to time for the paper preset (lite: fp32 and auto)")
     ap.add_argument("--no-warmup", action="store_true", help="no untimed first call of the encoders (heavy runs)")
     a = ap.parse_args()
     rows = [bench(p, a.repeats, d, not a.no_warmup) for p in a.presets
-            for d in (a.dtypes if p == "paper" else ["fp32"])]
+            for d in (a.dtypes if p == "paper" else ["fp32", "auto"])]
     print("| preset | encoders | trainable params | image enc. (s/img) | text enc. (s) | text, cached (s) | "
           "fusion+decoder (s/pair) | matching (s) | registration (s) | total (s/pair) | total, text cached (s/pair) |")
     print("| --- | --- | --: | --: | --: | --: | --: | --: | --: | --: | --: |")
@@ -111,7 +112,8 @@ def main() -> None:
                   f"{r['feature_cosine_vs_fp32']:.4f}, anchor mask IoU {r['mask_iou_vs_fp32']:.3f}")
     cpu = torch.device("cpu")
     print(f"\n{torch.get_num_threads()} threads; native bf16 on this CPU: {bf16_supported(cpu)}; "
-          f"encoder_dtype=auto picks {resolve_encoder_dtype('auto', cpu, 'clip_swin') or 'fp32'} for the paper preset")
+          f"encoder_dtype=auto picks (image, text) {resolve_encoder_dtype('auto', cpu, 'clip_swin')} for the paper "
+          f"preset, {resolve_encoder_dtype('auto', cpu, 'lite')} for lite")
     log = Path("runs/train-lite/train_log.json")
     if log.is_file():
         t = json.loads(log.read_text())

@@ -1,7 +1,7 @@
 """Does the mask follow the prompt? On test images with several visible objects, predict the mask
 for the prompt of one object and for the prompt of a distractor in the same image.
 
-    .venv/bin/python scripts/bench_prompt_following.py data/bench [--images 60] [--model lite]
+    .venv/bin/python scripts/bench_prompt_following.py data/bench [--images 60] [--model lite] [--set KEY=VALUE]
 
 Prints, over (image, target, distractor) triplets: mean IoU of the mask with the named object and
 with the other one, how often the mask overlaps the named object more than the distractor, and how
@@ -25,9 +25,10 @@ def main() -> None:
     ap.add_argument("--images", type=int, default=60)
     ap.add_argument("--model", default="lite")
     ap.add_argument("--min-visib", type=float, default=0.6)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="pipeline setting (repeatable)")
     a = ap.parse_args()
     ds = BopDataset(a.data, a.split)
-    pipe = OryonPipeline.from_pretrained(a.model)
+    pipe = OryonPipeline.from_pretrained(a.model, overrides=a.set)
     rng = np.random.default_rng(0)
     rows = []
     images = [(s, i) for s in ds.scene_ids() for i in ds.image_ids(s)]

@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/eval_masks.py data/bench0 --model lite --pairs 200 \
         --config mask_refine=none --config mask_refine=depth --config mask_refine=joint \
-        [--prompt full|name|misleading|object] [--json OUT.json]
+        [--prompt full|name|misleading|object] [--encoder-dtype auto|bf16|fp32] [--json OUT.json]
 
 The network runs once per pair (probabilities cached beside --json, if given); each --config (one or
 more `--set` strings joined by spaces) is then scored on the same probabilities. For reporting,
@@ -29,12 +29,14 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=200)
     ap.add_argument("--model", default="lite")
     ap.add_argument("--prompt", default="full", choices=PROMPT_VARIANTS)
+    ap.add_argument("--encoder-dtype", default="auto", choices=["auto", "bf16", "fp32"],
+                    help="precision of the frozen encoders (fp32: as measured before session 8)")
     ap.add_argument("--config", action="append", default=[], help="space-separated --set strings; repeatable")
     ap.add_argument("--json", help="write the rows here (and cache the network's probabilities beside it)")
     a = ap.parse_args()
     ds = BopDataset(a.data, a.split)
     pairs = load_pairs(pairs_path(a.data, a.split))[: a.pairs]
-    pipe = OryonPipeline.from_pretrained(a.model)
+    pipe = OryonPipeline.from_pretrained(a.model, overrides=[f"encoder_dtype={a.encoder_dtype}"])
     cache = Path(a.json).with_suffix(".probs.npz") if a.json else None
     probs = network_probabilities(pipe, ds, pairs, a.prompt, cache)
     truth = ground_truth(ds, pairs, a.prompt)

@@ -274,6 +274,32 @@ def test_joint_refinement_follows_the_size_word_of_the_prompt(scene):
     assert np.array_equal(*masks)
 
 
+def test_shape_words_measure_height_along_the_table_normal():
+    from oryon.mask_refine import shape_word_fit
+
+    rng = np.random.default_rng(1)
+    up = np.array([0.0, -0.6, -0.8])  # the table's normal, towards a camera looking down at it
+    side = np.cross(up, [1.0, 0.0, 0.0])
+    side /= np.linalg.norm(side)
+    frame = np.stack([np.cross(side, up), side, up], axis=1)  # columns: two table directions, then up
+    bottle, comb = (rng.uniform(0, 1, (3000, 3)) * size @ frame.T + [0, 0, 600]
+                    for size in ([70.0, 70.0, 300.0], [180.0, 40.0, 8.0]))
+    assert shape_word_fit("tall", bottle, up) == 1.0 and shape_word_fit("flat", comb, up) == 1.0
+    assert shape_word_fit("tall", comb, up) < 0.05 and shape_word_fit("flat", bottle, up) < 0.1
+    assert shape_word_fit("tall", comb, None) == 1.0 and shape_word_fit(None, comb, up) == 1.0  # no plane, no word
+
+
+def test_joint_refinement_follows_the_shape_word_of_the_prompt(scene):
+    # mug and wine bottle equally likely (colour, cover and size left out): "tall" takes the bottle
+    mug, bottle = scene.masks_visib[0], scene.masks_visib[1]
+    prob = _blob_on(scene.masks_visib, [0.5, 0.5, 0.02])
+    views = (_view(scene), _view(scene))
+    words_only = MaskRefineConfig(colour_weight=0.0, prompt_colour_weight=0.0, cover_weight=0.0,
+                                  prompt_size_weight=0.0, prompt_shape_weight=1.0)
+    mask, _ = refine_pair((prob, prob), views, 0.3, words_only, prompt="tall object")
+    assert mask_iou(mask, bottle) > 0.8 and mask_iou(mask, mug) < 0.15
+
+
 def _points(scene, mask):
     from oryon.geometry import backproject
     return backproject(scene.depth, scene.K, mask)[0]

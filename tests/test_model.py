@@ -276,19 +276,22 @@ def test_text_embeddings_are_cached_per_prompt(tiny_weights):
 
 
 def test_encoder_dtype_setting(tiny_weights):
-    from oryon.model.oryon import resolve_encoder_dtype
+    from oryon.model.oryon import bf16_supported, resolve_encoder_dtype
 
     _, _, weights = tiny_weights
     model = create_model(tiny_config(), encoder_weights=weights).eval()
     imgs = torch.rand(1, 3, 48, 64)
     ref = model.encode_images(imgs)
-    assert model.set_encoder_dtype("bf16") == torch.bfloat16
+    assert model.set_encoder_dtype("bf16") == (torch.bfloat16, torch.bfloat16)
     low = model.encode_images(imgs)
     assert low.visual.dtype == torch.float32 and not torch.equal(low.visual, ref.visual)
     assert torch.allclose(low.visual, ref.visual, atol=0.1 * ref.visual.abs().max().item())
     assert model.encode_text(["red mug"]).dtype == torch.float32
     assert model.fusion.visual_proj.weight.dtype == torch.float32  # fusion + decoder stay fp32
-    assert model.set_encoder_dtype("fp32") is None and torch.equal(model.encode_images(imgs).visual, ref.visual)
-    assert resolve_encoder_dtype("auto", torch.device("cpu"), "lite") is None
+    assert model.set_encoder_dtype("fp32") == (None, None)
+    assert torch.equal(model.encode_images(imgs).visual, ref.visual)
+    native = resolve_encoder_dtype("bf16", torch.device("cpu"), "lite")[0] if bf16_supported(torch.device("cpu")) else None
+    assert resolve_encoder_dtype("auto", torch.device("cpu"), "lite") == (None, native)  # lite images stay fp32
+    assert resolve_encoder_dtype("auto", torch.device("cpu"), "clip_swin") == (native, native)
     with pytest.raises(OryonInputError):
         model.set_encoder_dtype("fp8")

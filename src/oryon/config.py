@@ -23,8 +23,9 @@ class PipelineConfig:
     checkpoint: fusion + decoder weights for a preset (default: the shipped ones for "lite").
     clip_weights, swin_weights, catseg_weights: frozen weights of the "paper" preset (local files,
         or an open_clip tag / "torchvision" where the machine is online).
-    encoder_dtype: "auto" | "bf16" | "fp32": precision of the frozen encoders (autocast); "auto" is
-        bf16 for the paper preset where the device runs bf16 natively, else fp32.
+    encoder_dtype: "auto" | "bf16" | "fp32": precision of the frozen encoders (autocast); "auto", where
+        the device runs bf16 natively, is bf16 for both paper encoders and for lite's text encoder
+        (`oryon.model.oryon.resolve_encoder_dtype`), else fp32.
     mask_threshold: sigmoid probability above which a pixel is on the object.
     min_mask_pixels: fewer predicted object pixels (at feature resolution) means "object not found".
     min_inliers: a registration backed by fewer inlier matches is reported as a failure, not a pose.

@@ -28,8 +28,8 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from oryon.data.descriptions import (COLOUR_CODE, SIZE_WORDS_MM, colour_codes, prompt_colour_words,
-                                    prompt_size_word)
+from oryon.data.descriptions import (COLOUR_CODE, SHAPE_WORD_RATIOS, SIZE_WORDS_MM, colour_codes,
+                                    prompt_colour_words, prompt_shape_word, prompt_size_word)
 from oryon.data.view import View
 from oryon.settings import setting, validate_settings
 
@@ -80,6 +80,9 @@ class MaskRefineConfig:
     prompt_size_weight: (joint) exponent of how well a hypothesis's visible size fits the prompt's
         size word ("small": diameter below SIZE_WORDS_MM["small"], "large": above SIZE_WORDS_MM["large"];
         `size_word_fit`), in both views; training-free like the colour words.
+    prompt_shape_weight: (joint) the same for the prompt's shape word ("tall", "flat": height over width
+        above / below SHAPE_WORD_RATIOS, the height measured along the supporting plane's normal;
+        `shape_word_fit`).
     pose_check, pose_check_weight, pose_check_accept: (joint, in `OryonPipeline`) the pipeline
         estimates the pose with the best distinct hypothesis pairs in turn, up to `pose_check` of them
         or until one's pose confidence reaches `pose_check_accept`, and keeps the one whose pair score
@@ -112,6 +115,7 @@ class MaskRefineConfig:
     cover_weight: float = setting(0.5, ge=0.0)
     prompt_colour_weight: float = setting(0.25, ge=0.0)
     prompt_size_weight: float = setting(1.0, ge=0.0)
+    prompt_shape_weight: float = setting(1.0, ge=0.0)
     pose_check: int = setting(4, ge=1)
     pose_check_weight: float = setting(0.5, ge=0.0)
     pose_check_accept: float = setting(0.3, ge=0.0)
@@ -128,12 +132,14 @@ class Segments:
     plane: (h, w) bool, the supporting plane's pixels (all False when none was found).
     structure: (n,) bool per segment, True when it is too large in 3D to be an object.
     points: (h, w, 3) camera points in mm (0 where depth is missing).
+    up: (3,) unit normal of the supporting plane, on the camera's side; None when no plane was found.
     """
 
     labels: np.ndarray
     plane: np.ndarray
     structure: np.ndarray
     points: np.ndarray
+    up: np.ndarray | None = None
 
     @property
     def count(self) -> int:
@@ -203,7 +209,7 @@ def rgbd_segments(depth: np.ndarray, K: np.ndarray, cfg: MaskRefineConfig) -> Se
     normals = normal_map(points, valid, cfg.normal_step_px)
     has_normal = np.any(normals != 0, axis=-1)
 
-    plane = np.zeros_like(valid)
+    plane, up = np.zeros_like(valid), None
     rng = np.random.default_rng(cfg.seed)
     fit = fit_plane_ransac(points[valid & has_normal], cfg.plane_inlier_mm, cfg.plane_iterations, rng)
     if fit is not None:
@@ -211,7 +217,7 @@ def rgbd_segments(depth: np.ndarray, K: np.ndarray, cfg: MaskRefineConfig) -> Se
         cos_tol = np.cos(np.radians(cfg.plane_normal_deg))
         candidate = valid & (np.abs(points @ n + d) < cfg.plane_inlier_mm) & (np.abs(normals @ n) >= cos_tol)
         if candidate.sum() >= cfg.min_plane_fraction * valid.sum():
-            plane = candidate
+            plane, up = candidate, (n if d > 0 else -n)  # the camera (the origin) is above the table
     nodes = valid & ~plane
 
     # edges to the right and down neighbours: the surface continues, or it breaks (a depth jump or a
@@ -264,7 +270,7 @@ def rgbd_segments(depth: np.ndarray, K: np.ndarray, cfg: MaskRefineConfig) -> Se
         seg_points = points.reshape(-1, 3)[order]
         extent = np.maximum.reduceat(seg_points, starts) - np.minimum.reduceat(seg_points, starts)
         structure = np.linalg.norm(extent, axis=-1) > cfg.max_segment_mm
-    return Segments(labels, plane, structure, points)
+    return Segments(labels, plane, structure, points, up)
 
 
 def _segment_stats(prob: np.ndarray, segments: Segments, threshold: float, cfg: MaskRefineConfig):
@@ -362,6 +368,23 @@ def size_word_fit(word: str | None, diameter_mm: float) -> float:
     return 1.0
 
 
+def shape_word_fit(word: str | None, points: np.ndarray, up: np.ndarray | None) -> float:
+    """1 where (N, 3) object points standing on a plane of unit normal `up` agree with the prompt's
+    shape word (or there is none, or no plane); else the ratio by which their height over width (2nd to
+    98th percentile along `up` and along the widest direction within the plane) misses the word's
+    SHAPE_WORD_RATIOS bound, at least 0.02."""
+    if word not in SHAPE_WORD_RATIOS or up is None or len(points) < 3:
+        return 1.0
+    along = points @ up
+    flat = points - along[:, None] * up
+    flat = flat - flat.mean(axis=0)
+    widest = np.linalg.svd(flat, full_matrices=False)[2][0]
+    height, width = (float(np.subtract(*np.percentile(x, [98, 2]))) for x in (along, flat @ widest))
+    ratio = height / max(width, 1e-6)
+    bound = SHAPE_WORD_RATIOS[word]
+    return max(min(1.0, ratio / bound if word == "tall" else bound / max(ratio, 1e-6)), 0.02)
+
+
 def segment_adjacency(segments: Segments, touch_mm: float, gap_px: int = 2):
     """(n, n) sparse graph of segments that touch: pixels up to gap_px apart on the image grid, of
     two segments, whose 3D points are closer than touch_mm (a crease, not a depth jump)."""
@@ -438,7 +461,8 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     largest 3D extents and cover the share of the view's probability mass (over pixels of probability
     >= cfg.joint_min_prob) inside the hypothesis; times (named_a named_q)^prompt_colour_weight, with
     named the share of the hypothesis's pixels of a colour the prompt names (`named_colour_share`);
-    times (fit_a fit_q)^prompt_size_weight, fit the hypothesis's `size_word_fit` to the prompt's size word.
+    times (fit_a fit_q)^prompt_size_weight, fit the hypothesis's `size_word_fit` to the prompt's size word,
+    and the same with `shape_word_fit` and prompt_shape_weight for its shape word.
     A view without hypotheses falls back to `select_segments` in both views (one pair, score 0).
     """
     stats = [_segment_stats(p, s, threshold, cfg) for p, s in zip(probs, segments)]
@@ -453,6 +477,7 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
         return [(0.0, *(select_segments(p, s, threshold, cfg) for p, s in zip(probs, segments)))]
     words = prompt_colour_words(prompt) if prompt and cfg.prompt_colour_weight > 0 else set()
     size_word = prompt_size_word(prompt) if prompt and cfg.prompt_size_weight > 0 else None
+    shape_word = prompt_shape_word(prompt) if prompt and cfg.prompt_shape_weight > 0 else None
     described = []
     for prob, rgb, s, hs in zip(probs, rgbs, segments, hyps):
         pixels = [(s.labels >= 0) & keep[np.maximum(s.labels, 0)] for keep in hs]
@@ -465,14 +490,16 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
                           np.array([max(float(prob[m].sum()) / mass, 0.01) for m in pixels]),
                           np.array([named_colour_share(named, m) if words else 1.0 for m in pixels]),
                           np.array([size_word_fit(size_word, visible_diameter(s.points[m])) if size_word else 1.0
-                                    for m in pixels])))
-    (p_a, h_a, e_a, c_a, n_a, z_a), (p_q, h_q, e_q, c_q, n_q, z_q) = described
+                                    for m in pixels]),
+                          np.array([shape_word_fit(shape_word, s.points[m], s.up) for m in pixels])))
+    (p_a, h_a, e_a, c_a, n_a, z_a, f_a), (p_q, h_q, e_q, c_q, n_q, z_q, f_q) = described
     colour = np.sqrt(h_a[:, None] * h_q[None]).sum(-1)  # Bhattacharyya coefficient (ka, kq)
     size = np.minimum(e_a[:, None], e_q[None]) / np.maximum(e_a[:, None], e_q[None])
     score = (p_a[:, None] * p_q[None] * colour ** cfg.colour_weight * size ** cfg.size_weight
              * (c_a[:, None] * c_q[None]) ** cfg.cover_weight
              * (n_a[:, None] * n_q[None]) ** cfg.prompt_colour_weight
-             * (z_a[:, None] * z_q[None]) ** cfg.prompt_size_weight)
+             * (z_a[:, None] * z_q[None]) ** cfg.prompt_size_weight
+             * (f_a[:, None] * f_q[None]) ** cfg.prompt_shape_weight)
     ranked, seen = [], set()
     for k in np.argsort(-score, axis=None, kind="stable"):
         ia, iq = np.unravel_index(k, score.shape)

@@ -16,6 +16,9 @@ COLOUR_CODE = {w: i for i, w in enumerate(COLOUR_WORDS)}  # word -> its index, a
 # an object is called small / large when its bounding-box diagonal is below / above this (mm)
 SIZE_WORDS_MM = {"small": 120.0, "large": 350.0}
 SIZE_WORD = re.compile(r"\b(small|large)\b", re.I)
+# an upright object is called tall / flat when its height is above / below this times its width
+SHAPE_WORD_RATIOS = {"tall": 1.8, "flat": 0.2}
+SHAPE_WORD = re.compile(r"\b(tall|flat)\b", re.I)
 COLOUR_WORD = re.compile(r"\b(" + "|".join(COLOUR_WORDS) + r")\b", re.I)  # a colour word in a prompt
 
 
@@ -24,10 +27,19 @@ def prompt_colour_words(prompt: str) -> set[str]:
     return {w.lower() for w in COLOUR_WORD.findall(prompt)}
 
 
+def _first_word(pattern: re.Pattern, prompt: str) -> str | None:
+    found = pattern.search(prompt)
+    return found.group(1).lower() if found else None
+
+
 def prompt_size_word(prompt: str) -> str | None:
     """The size word a prompt says ("small red mug" -> "small"), None without one."""
-    found = SIZE_WORD.search(prompt)
-    return found.group(1).lower() if found else None
+    return _first_word(SIZE_WORD, prompt)
+
+
+def prompt_shape_word(prompt: str) -> str | None:
+    """The shape word a prompt says ("black tall wine bottle" -> "tall"), None without one."""
+    return _first_word(SHAPE_WORD, prompt)
 
 
 def colour_codes(rgb: np.ndarray) -> np.ndarray:
@@ -73,7 +85,8 @@ def describe(name: str, size_mm: np.ndarray, colours: list[str], patterned: bool
     w, d, h = size_mm
     diameter = float(np.linalg.norm(size_mm))
     size = "small" if diameter < SIZE_WORDS_MM["small"] else "large" if diameter > SIZE_WORDS_MM["large"] else ""
-    shape = "tall" if h > 1.8 * max(w, d) else "flat" if h < 0.2 * min(w, d) else ""
+    shape = ("tall" if h > SHAPE_WORD_RATIOS["tall"] * max(w, d) else
+             "flat" if h < SHAPE_WORD_RATIOS["flat"] * min(w, d) else "")
     colour = " and ".join(colours)
     desc = " ".join(x for x in (size, colour, "patterned" if patterned else "", shape, name.lower()) if x)
     # misleading: same name, the opposite size and colours the object does not have

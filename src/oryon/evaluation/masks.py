@@ -26,14 +26,15 @@ HEADER = ["setting", "mIoU", *MASK_OUTCOMES, "miss on other object", "miss on ba
 
 def _cache_key(pipe, pairs: list[Pair], variant: str) -> str:
     """What cached probabilities depend on: the trained weights (not the model's name: "lite" names
-    whichever checkpoint is shipped), the prompt variant and the pairs."""
+    whichever checkpoint is shipped), the encoders' precision, the prompt variant and the pairs."""
     import hashlib
     import json
 
     h = hashlib.sha256()
     for name, t in sorted(pipe.model.trainable_state_dict().items()):
         h.update(name.encode() + t.detach().cpu().contiguous().numpy().tobytes())
-    return json.dumps([h.hexdigest(), variant, [p.pair_id for p in pairs]])
+    precision = [str(d) for d in pipe.model.encoder_autocast]
+    return json.dumps([h.hexdigest(), precision, variant, [p.pair_id for p in pairs]])
 
 
 def network_probabilities(pipe, ds: BopDataset, pairs: list[Pair], variant: str = "full",

@@ -49,21 +49,27 @@ def bf16_supported(device: torch.device) -> bool:
     return False
 
 
-def resolve_encoder_dtype(setting: str, device: torch.device, encoder_kind: str) -> torch.dtype | None:
-    """The autocast dtype of the frozen encoders for an ``encoder_dtype`` setting; None = fp32.
+def resolve_encoder_dtype(setting: str, device: torch.device,
+                          encoder_kind: str) -> tuple[torch.dtype | None, torch.dtype | None]:
+    """The autocast dtypes (image encoder, text encoder) of the frozen encoders for an ``encoder_dtype``
+    setting; None = fp32.
 
-    "auto": bf16 for the paper encoders (CLIP ViT-L + Swin-B, most of the time per pair) where the
-    device supports it natively, else fp32; the lite encoders stay fp32 (its numbers were measured so).
+    "auto", where the device runs bf16 natively (else fp32): both paper encoders (CLIP ViT-L + Swin-B,
+    most of the time per pair) in bf16; for lite, only the text encoder (MiniLM on 80 templates, 3x
+    faster; the same masks on the validation split), since EfficientNet-Lite's features move the masks
+    in bf16 (validation joint mIoU 68.7 -> 68.1).
     """
     if setting not in ENCODER_DTYPES:
         raise OryonInputError(f"encoder_dtype must be one of {', '.join(ENCODER_DTYPES)}, got {setting!r}")
     if setting == "fp32":
-        return None
+        return None, None
     if setting == "bf16":
         if device.type not in ("cpu", "cuda") or (device.type == "cuda" and not bf16_supported(device)):
             raise OryonInputError(f"encoder_dtype=bf16: {device} does not support bfloat16")
-        return torch.bfloat16
-    return torch.bfloat16 if encoder_kind == "clip_swin" and bf16_supported(device) else None
+        return torch.bfloat16, torch.bfloat16
+    if not bf16_supported(device):
+        return None, None
+    return (torch.bfloat16 if encoder_kind == "clip_swin" else None), torch.bfloat16
 
 
 def pixels_to_grid(uv: np.ndarray | Tensor, image_hw: tuple[int, int], grid_hw: tuple[int, int]):
@@ -105,19 +111,20 @@ class OryonModel(nn.Module):
         self.text_encoder = text_encoder
         self.fusion = TextVisualFusion(f)
         self.decoder = Decoder(d)
-        self.encoder_autocast: torch.dtype | None = None  # set_encoder_dtype; None = fp32
+        self.encoder_autocast: tuple[torch.dtype | None, torch.dtype | None] = (None, None)  # (image, text)
 
-    def set_encoder_dtype(self, setting: str) -> torch.dtype | None:
+    def set_encoder_dtype(self, setting: str) -> tuple[torch.dtype | None, torch.dtype | None]:
         """Run the frozen encoders under autocast ("bf16"), in fp32 ("fp32"), or as "auto" decides
-        (``resolve_encoder_dtype``) for the device the model is on now. Fusion and decoder stay fp32."""
+        (``resolve_encoder_dtype``) for the device the model is on now; returns the (image, text) autocast
+        dtypes (None = fp32). Fusion and decoder stay fp32."""
         device = next(self.parameters()).device
         self.encoder_autocast = resolve_encoder_dtype(setting, device, self.cfg.encoder.kind)
         return self.encoder_autocast
 
-    def _encoder_precision(self):
-        if self.encoder_autocast is None:
+    def _encoder_precision(self, dtype: torch.dtype | None):
+        if dtype is None:
             return contextlib.nullcontext()
-        return torch.autocast(next(self.parameters()).device.type, dtype=self.encoder_autocast)
+        return torch.autocast(next(self.parameters()).device.type, dtype=dtype)
 
     # --------------------------------------------------------------- parameters
     def trainable_modules(self) -> dict[str, nn.Module]:
@@ -138,14 +145,14 @@ class OryonModel(nn.Module):
         """Images (B, 3, H, W) float 0..1 -> frozen encoder outputs."""
         if self.image_encoder is None:
             raise OryonInputError("this model was built without encoders (load_encoders=False)")
-        with self._encoder_precision():
+        with self._encoder_precision(self.encoder_autocast[0]):
             return self.image_encoder(images).to(dtype=torch.float32)
 
     def encode_text(self, prompts: list[str]) -> Tensor:
         """Prompts (B) -> (B, N_templates, Dt)."""
         if self.text_encoder is None:
             raise OryonInputError("this model was built without encoders (load_encoders=False)")
-        with self._encoder_precision():
+        with self._encoder_precision(self.encoder_autocast[1]):
             return self.text_encoder(prompts).float()
 
     # --------------------------------------------------------------- forward
@@ -153,8 +160,11 @@ class OryonModel(nn.Module):
         """Images (B, 3, H, W) float 0..1 and B prompts -> see ``forward_features``."""
         if images_a.shape[0] != images_q.shape[0] or len(prompts) != images_a.shape[0]:
             raise OryonInputError("images_a, images_q and prompts need the same batch size")
-        # encoded separately: A and Q may differ in size
-        return self.forward_features(self.encode_images(images_a), self.encode_images(images_q), self.encode_text(prompts))
+        text = self.encode_text(prompts)
+        if images_a.shape == images_q.shape:  # one encoder pass serves both views
+            return self._head(self.encode_images(torch.cat([images_a, images_q])), torch.cat([text, text]),
+                              images_a.shape[0])
+        return self.forward_features(self.encode_images(images_a), self.encode_images(images_q), text)
 
     def forward_features(self, enc_a: EncodedImage, enc_q: EncodedImage, text_feats: Tensor) -> dict[str, Tensor]:
         """Encoder outputs of A and Q (batch B) and text (B, N, Dt) ->
