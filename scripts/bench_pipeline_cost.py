@@ -4,7 +4,9 @@ Both pipelines run on the same pairs, interleaved pair by pair in one process, s
 both alike. `--prior predicted` (default) uses the network's masks, as a user's `oryon estimate` would,
 and adds a third row: the paper's matching and registration on the default (refined) masks, which
 isolates the cost of the matcher from that of mask refinement. `--prior oracle` gives the GT masks, as
-the oracle rows of an evaluation do (the default then needs no network at all).
+the oracle rows of an evaluation do (the default then needs no network at all). With predicted masks,
+"paper setting, fp32" is the paper's setting with both encoders in fp32, as every pipeline ran before
+session 8 (`encoder_dtype=auto` now runs lite's text encoder in bf16 where the CPU does so natively).
 
     .venv/bin/python scripts/bench_pipeline_cost.py data/bench --pairs 30 [--prior oracle]
 """
@@ -37,6 +39,7 @@ def main() -> None:
              "default": OryonPipeline.from_pretrained("lite")}
     if a.prior == "predicted":
         pipes["paper matching, default masks"] = OryonPipeline.from_pretrained("lite", overrides=PAPER_MATCHING)
+        pipes["paper setting, fp32"] = OryonPipeline.from_pretrained("lite", overrides=PAPER + ["encoder_dtype=fp32"])
 
     def masks(p):
         if a.prior == "predicted":

@@ -10,6 +10,7 @@ cd "$(dirname "$0")/.."
 R=${RUNS:-runs/shape}; W=${WORKERS:-2}
 O=.venv/bin/oryon
 NOV="--set pipeline.registration.verify=false"
+NOSHAPE="--set pipeline.mask_refinement.prompt_shape_weight=0 --set pipeline.encoder_dtype=fp32"
 PAPER="--set pipeline.matching.descriptor=visual $NOV --set pipeline.registration.icp=false --set pipeline.registration.solver=spectral --set pipeline.depth_smoothing_mm=0 --set pipeline.mask_refinement.pose_check=1"
 for s in 0 99; do  # the data, if missing
   [ -f data/bench$s/pairs/test.json ] || $O synth data/bench$s --split test --pairs 200 --seed $s
@@ -43,9 +44,18 @@ for prior in oracle predicted; do
     done < <(configs)
   done
 done
-for s in 0 99; do  # the default without the prompt's size words in joint refinement (the session-6 default)
-  ev s$s-nosize-pred bench$s --prior predicted --set pipeline.mask_refinement.prompt_size_weight=0
-  ev n$s-nosize-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.prompt_size_weight=0
+for s in 0 99; do  # the session-6 default: no size or shape words in joint refinement, encoders in fp32
+  NOWORDS="--set pipeline.mask_refinement.prompt_size_weight=0 $NOSHAPE"
+  # shellcheck disable=SC2086
+  ev s$s-nosize-pred bench$s --prior predicted $NOWORDS
+  # shellcheck disable=SC2086
+  ev n$s-nosize-pred bench$s-noisy --prior predicted $NOWORDS
+done
+for s in 0 99; do  # the session-7 default: no shape words in joint refinement, both encoders in fp32
+  # shellcheck disable=SC2086
+  ev s$s-noshape-pred bench$s --prior predicted $NOSHAPE
+  # shellcheck disable=SC2086
+  ev n$s-noshape-pred bench$s-noisy --prior predicted $NOSHAPE
 done
 for s in 0 99; do  # the default without the pose check of the joint mask hypotheses
   ev s$s-nopc-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check=1

@@ -14,7 +14,8 @@ from pathlib import Path
 SPLITS = (("s0", "seed 0"), ("s99", "seed 99"), ("n0", "seed 0, noisy"), ("n99", "seed 99, noisy"))
 SETTINGS = (  # (run name, matching, verification)
     ("default", "**geometric (the default)**: FPFH both ways", "yes"),
-    ("nosize", "geometric, no size words in joint refinement (`mask_refinement.prompt_size_weight=0`)", "yes"),
+    ("noshape", "geometric, no shape words, fp32 text encoder (the session-7 default)", "yes"),
+    ("nosize", "geometric, no size or shape words, fp32 text encoder (the session-6 default)", "yes"),
     ("nosmooth", "geometric, raw depth (`depth_smoothing_mm=0`)", "yes"),
     ("nocolour", "geometric, verification by depth only (`verify_colour_weight=0`)", "depth only"),
     ("nopc", "geometric, no pose check of the mask hypotheses (`mask_refinement.pose_check=1`)", "yes"),
