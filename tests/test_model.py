@@ -290,7 +290,7 @@ def test_encoder_dtype_setting(tiny_weights):
     assert model.fusion.visual_proj.weight.dtype == torch.float32  # fusion + decoder stay fp32
     assert model.set_encoder_dtype("fp32") == (None, None)
     assert torch.equal(model.encode_images(imgs).visual, ref.visual)
-    native = resolve_encoder_dtype("bf16", torch.device("cpu"), "lite")[0] if bf16_supported(torch.device("cpu")) else None
+    native = torch.bfloat16 if bf16_supported(torch.device("cpu")) else None
     assert resolve_encoder_dtype("auto", torch.device("cpu"), "lite") == (None, native)  # lite images stay fp32
     assert resolve_encoder_dtype("auto", torch.device("cpu"), "clip_swin") == (native, native)
     with pytest.raises(OryonInputError):

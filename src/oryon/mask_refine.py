@@ -481,17 +481,18 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     described = []
     for prob, rgb, s, hs in zip(probs, rgbs, segments, hyps):
         pixels = [(s.labels >= 0) & keep[np.maximum(s.labels, 0)] for keep in hs]
+        points = [s.points[m] for m in pixels]
         mass = max(float(prob[prob >= cfg.joint_min_prob].sum()), 1e-6)
         named = (np.isin(colour_codes(rgb), [COLOUR_CODE[w] for w in words]).reshape(rgb.shape[:2])
                  if words else None)
         described.append((np.array([prob[m].mean() for m in pixels]),
                           np.array([colour_histogram(rgb[m]) for m in pixels]),
-                          np.array([max(principal_extents(s.points[m])[0], 1e-3) for m in pixels]),
+                          np.array([max(principal_extents(x)[0], 1e-3) for x in points]),
                           np.array([max(float(prob[m].sum()) / mass, 0.01) for m in pixels]),
                           np.array([named_colour_share(named, m) if words else 1.0 for m in pixels]),
-                          np.array([size_word_fit(size_word, visible_diameter(s.points[m])) if size_word else 1.0
-                                    for m in pixels]),
-                          np.array([shape_word_fit(shape_word, s.points[m], s.up) for m in pixels])))
+                          np.array([size_word_fit(size_word, visible_diameter(x)) if size_word else 1.0
+                                    for x in points]),
+                          np.array([shape_word_fit(shape_word, x, s.up) for x in points])))
     (p_a, h_a, e_a, c_a, n_a, z_a, f_a), (p_q, h_q, e_q, c_q, n_q, z_q, f_q) = described
     colour = np.sqrt(h_a[:, None] * h_q[None]).sum(-1)  # Bhattacharyya coefficient (ka, kq)
     size = np.minimum(e_a[:, None], e_q[None]) / np.maximum(e_a[:, None], e_q[None])

@@ -132,7 +132,8 @@ def _occurrences(dataset: BopDataset, min_visib_fract: float, min_px_visib: int,
 
 
 def sample_pairs(dataset: BopDataset, n: int, seed: int = 0, min_matches: int = 100,
-                 min_visib_fract: float = MIN_VISIB_FRACT, min_px_visib: int = MIN_PX_VISIB, prompts: dict[int, str] | None = None, max_dist_mm: float = 2.0,
+                 min_visib_fract: float = MIN_VISIB_FRACT, min_px_visib: int = MIN_PX_VISIB,
+                 prompts: dict[int, str] | None = None, max_dist_mm: float = 2.0,
                  allow_truncated: bool = False, max_tries_factor: int = 20) -> list[Pair]:
     """Sample n pairs as in supp. Sec. 3: a random object O, a random anchor image A showing O, a random
     query image Q showing O from a different scene; T_aq = T_q T_a^-1. Pairs with fewer than
