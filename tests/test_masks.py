@@ -337,3 +337,8 @@ def test_pose_check_picks_the_hypotheses_that_agree_on_a_pose(catalog_models, sc
     assert adds(T_m2c, query.gts[1]["T_m2c"], mug.vertices) < 0.1 * bop.read_models_info(
         catalog_models / "models_info.json")[1]["diameter"]
     assert best.timings["registration"] > chosen[1].timings["registration"]  # every hypothesis tried counts
+    # the pairs were compared by quick registrations; the pose reported is the full one of the chosen pair
+    assert cfg.mask_refinement.pose_check_screen
+    full = GivenProbabilities(probs, cfg)(*views, "object", masks=(best.mask_a, best.mask_q))
+    np.testing.assert_allclose(best.T_aq, full.T_aq, atol=1e-9)
+    assert best.confidence == full.confidence

@@ -16,7 +16,7 @@ from oryon.geometry import axis_angle_to_R, backproject, make_K, make_T, subsamp
 from oryon.matching import MatchingConfig, match_features, match_points
 from oryon.pipeline import EVIDENCE_POINTS, OryonPipeline
 from oryon.registration import DepthEvidence, RegistrationConfig, register
-from oryon.registration.verify import best_verified, flipped_hypotheses, standardised_colours
+from oryon.registration.verify import best_verified, flipped_hypotheses, StandardisedColours
 
 K = make_K(500.0, 500.0, 160.0, 120.0)
 
@@ -103,7 +103,7 @@ def test_colour_verification_tells_a_pose_from_its_shape_twin_under_other_light(
     for T, gain, offset in ((np.eye(4), 1.0, 0.0), (T_gt, 0.6, 30.0)):  # the query under dimmer, warmer light
         rgb, depth, mask = _two_colour_card(T, gain, offset)
         points = subsample(backproject(depth, K, mask)[0], EVIDENCE_POINTS, 0)
-        evidence.append(DepthEvidence(points, depth, K, mask, standardised_colours(rgb, mask)))
+        evidence.append(DepthEvidence(points, depth, K, mask, StandardisedColours(rgb, mask)))
     hypotheses = np.stack([twin, T_gt])
     _, depth_only = best_verified(hypotheses, *evidence, tolerance=10.0, free_space_weight=1.0)
     assert depth_only[1] > 0.9 and abs(depth_only[0] - depth_only[1]) < 0.02  # shape cannot tell them apart

@@ -88,6 +88,8 @@ class MaskRefineConfig:
         or until one's pose confidence reaches `pose_check_accept`, and keeps the one whose pair score
         times confidence^pose_check_weight is highest: the wrong object in one view rarely registers
         onto the right one in the other. 1 = the best pair only, no extra registration.
+    pose_check_screen: the pairs are compared by a quick registration (`oryon.registration.screening`)
+        and only the chosen one is registered in full.
     """
 
     work_width: int = setting(320, ge=16)
@@ -119,6 +121,7 @@ class MaskRefineConfig:
     pose_check: int = setting(4, ge=1)
     pose_check_weight: float = setting(0.5, ge=0.0)
     pose_check_accept: float = setting(0.3, ge=0.0)
+    pose_check_screen: bool = True
 
     def __post_init__(self) -> None:
         validate_settings(self)
@@ -483,8 +486,10 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
         pixels = [(s.labels >= 0) & keep[np.maximum(s.labels, 0)] for keep in hs]
         points = [s.points[m] for m in pixels]
         mass = max(float(prob[prob >= cfg.joint_min_prob].sum()), 1e-6)
-        named = (np.isin(colour_codes(rgb), [COLOUR_CODE[w] for w in words]).reshape(rgb.shape[:2])
-                 if words else None)
+        named = None
+        if words:  # colour-coded only where a hypothesis lies: the rest of the image is never read
+            named, anywhere = np.zeros(rgb.shape[:2], bool), np.logical_or.reduce(pixels)
+            named[anywhere] = np.isin(colour_codes(rgb[anywhere]), [COLOUR_CODE[w] for w in words])
         described.append((np.array([prob[m].mean() for m in pixels]),
                           np.array([colour_histogram(rgb[m]) for m in pixels]),
                           np.array([max(principal_extents(x)[0], 1e-3) for x in points]),

@@ -10,6 +10,7 @@ and the Python API::
 from __future__ import annotations
 
 import copy
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,8 +28,8 @@ from oryon.geometry import backproject, smooth_depth, subsample
 from oryon.io import write_json_atomic
 from oryon.mask_refine import refine_mask, refine_pair_hypotheses
 from oryon.matching import Matches, lift_matches, match_features, match_points
-from oryon.registration import DepthEvidence, RegistrationResult, for_spacing, register
-from oryon.registration.verify import standardised_colours
+from oryon.registration import DepthEvidence, RegistrationResult, for_spacing, register, screening
+from oryon.registration.verify import StandardisedColours
 
 EVIDENCE_POINTS = 2000  # object points per view used to verify a pose: plenty for shares, cheap to project
 
@@ -92,7 +93,7 @@ def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, 
     if rc.verify:
         clouds["evidence"] = tuple(
             DepthEvidence(subsample(clouds[cloud], EVIDENCE_POINTS, rc.seed), view.depth, view.K, mask,
-                          standardised_colours(view.rgb, mask) if rc.verify_colour_weight > 0 else None)
+                          StandardisedColours(view.rgb, mask) if rc.verify_colour_weight > 0 else None)
             for cloud, view, mask in (("cloud_a", anchor, mask_a), ("cloud_q", query, mask_q)))
     reg: RegistrationResult = register(P_a, P_q, rc, **clouds)
     timings["registration"] = time.perf_counter() - t0
@@ -272,20 +273,29 @@ class OryonPipeline:
             return self._pose_from_masks(anchor, query, *hypotheses[0][1:], net, timings)
         # the object is the hypothesis pair whose masks also agree on a pose (see MaskRefineConfig.pose_check)
         check = self.cfg.mask_refinement
+        trial_cfg = (dataclasses.replace(self.cfg, registration=screening(self.cfg.registration))
+                     if check.pose_check_screen else self.cfg)
         results = []
         for _, mask_a, mask_q in hypotheses:
-            results.append(self._pose_from_masks(anchor, query, mask_a, mask_q, net, dict(timings)))
+            results.append(self._pose_from_masks(anchor, query, mask_a, mask_q, net, dict(timings), cfg=trial_cfg))
             if results[-1].confidence >= check.pose_check_accept:  # agreed on a pose: the others are not tried
                 break
         best = int(np.argmax([score * max(r.confidence, 1e-3) ** check.pose_check_weight
                               for (score, _, _), r in zip(hypotheses, results)]))
+        chosen = results[best]
+        if trial_cfg is not self.cfg and len(chosen.matches):  # the chosen pair, registered in full
+            chosen = solve_pose(chosen.matches, anchor, query, chosen.mask_a, chosen.mask_q, self.cfg,
+                                dict(chosen.timings, matching=0.0))
+            results.append(chosen)
         for stage in ("matching", "registration"):  # the cost of every hypothesis tried
-            results[best].timings[stage] = sum(r.timings.get(stage, 0.0) for r in results)
-        return results[best]
+            chosen.timings[stage] = sum(r.timings.get(stage, 0.0) for r in results)
+        return chosen
 
     def _pose_from_masks(self, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
-                         net: dict | None, timings: dict, predicted: bool = True) -> PoseResult:
-        """Match inside the (H, W) bool masks (`predicted` by the network, or given) and register."""
+                         net: dict | None, timings: dict, predicted: bool = True,
+                         cfg: PipelineConfig | None = None) -> PoseResult:
+        """Match inside the (H, W) bool masks (`predicted` by the network, or given) and register under
+        `cfg` (default: the pipeline's; the matching settings always are)."""
         descriptor = self.cfg.matching.descriptor
         if predicted and self.cfg.mask_refine == "none":  # the network's own cells, not a resized mask
             cell_a, cell_q = net["prob_a"] > self.cfg.mask_threshold, net["prob_q"] > self.cfg.mask_threshold
@@ -304,7 +314,7 @@ class OryonPipeline:
         else:
             matches = self._match_shape(anchor, query, mask_a, mask_q, net)
         timings["matching"] = time.perf_counter() - t0
-        return solve_pose(matches, anchor, query, mask_a, mask_q, self.cfg, timings)
+        return solve_pose(matches, anchor, query, mask_a, mask_q, cfg or self.cfg, timings)
 
     def _match_shape(self, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
                      net: dict | None) -> Matches:

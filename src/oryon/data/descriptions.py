@@ -8,9 +8,6 @@ import numpy as np
 
 COLOUR_WORDS = ["white", "black", "grey", "red", "orange", "yellow", "green", "blue", "purple", "pink",
                  "brown", "beige"]
-
-
-
 COLOUR_CODE = {w: i for i, w in enumerate(COLOUR_WORDS)}  # word -> its index, as `colour_codes` gives
 
 # an object is called small / large when its bounding-box diagonal is below / above this (mm)

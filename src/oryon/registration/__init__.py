@@ -45,6 +45,9 @@ class RegistrationConfig:
         consistent candidates are refined by a short ICP (`verify_icp_iterations` on `verify_icp_points`
         points per view) and scored again. Colour weight and sigma, flips, refined count and RANSAC
         iterations were chosen on the validation split (README, `scripts/tune_shape_verify.sh`).
+    screen_ransac_iterations, screen_hypotheses: a quick registration for screening many candidate mask
+        pairs (`screening`): this many RANSAC samples and verified hypotheses, no ICP; its confidence is
+        the same depth-consistency score, of unrefined poses.
     pointdsc_weights: the released PointDSC (model_best.pkl with its config.json, or the unzipped
         `pretrained_models` folder); pointdsc_random_weights runs seeded random weights instead (checks
         only). PointDSC's own thresholds come from its config.json (metres); inlier_threshold only counts
@@ -77,11 +80,19 @@ class RegistrationConfig:
     verify_refine: int = setting(32, ge=0)
     verify_icp_iterations: int = setting(10, ge=1)
     verify_icp_points: int = setting(500, ge=3)
+    screen_ransac_iterations: int = setting(5000, ge=1)
+    screen_hypotheses: int = setting(20, ge=1)
     pointdsc_weights: str | None = None
     pointdsc_random_weights: bool = False
 
     def __post_init__(self) -> None:
         validate_settings(self)
+
+
+def screening(cfg: RegistrationConfig) -> RegistrationConfig:
+    """`cfg` made quick, to rank candidates by confidence rather than to report a pose (see screen_*)."""
+    return dataclasses.replace(cfg, ransac_iterations=min(cfg.ransac_iterations, cfg.screen_ransac_iterations),
+                               verify_hypotheses=min(cfg.verify_hypotheses, cfg.screen_hypotheses), icp=False)
 
 
 def for_spacing(cfg: RegistrationConfig, spacing: float | None) -> RegistrationConfig:
@@ -162,6 +173,7 @@ __all__ = [
     "RegistrationConfig",
     "RegistrationResult",
     "register",
+    "screening",
     "ransac_kabsch",
     "spectral_registration",
     "icp_refine",

@@ -24,27 +24,34 @@ from oryon.geometry import invert_T, project, transform_points
 COLOUR_STD_FLOOR = 8.0  # of 255: a plain-coloured object's pixel noise must not become a colour pattern
 
 
-def standardised_colours(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """(H, W, 3) colours minus the object's mean, over its standard deviation per channel (masked pixels
-    of the (H, W, 3) uint8 image, (H, W) bool mask) -> (H, W, 3) float32."""
-    rgb = np.asarray(rgb, np.float32)
-    inside = rgb[np.asarray(mask, bool)]
-    if len(inside) == 0:
-        return np.zeros_like(rgb)
-    return (rgb - inside.mean(0)) / np.maximum(inside.std(0), COLOUR_STD_FLOOR)
+class StandardisedColours:
+    """A view's colours minus the object's mean, over its standard deviation per channel ((H, W, 3) uint8
+    image, (H, W) bool mask), read at the pixels asked for: colours[rows, cols] -> (N, 3) float32.
+    Only the pixels read are standardised: verification reads a few thousand, not the whole image."""
+
+    def __init__(self, rgb: np.ndarray, mask: np.ndarray):
+        self.rgb = np.asarray(rgb)
+        inside = self.rgb[np.asarray(mask, bool)].astype(np.float32)
+        self.empty = len(inside) == 0
+        if not self.empty:
+            self.mean, self.scale = inside.mean(0), np.maximum(inside.std(0), COLOUR_STD_FLOOR)
+
+    def __getitem__(self, pixels: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        values = self.rgb[pixels].astype(np.float32)
+        return np.zeros_like(values) if self.empty else (values - self.mean) / self.scale
 
 
 @dataclass
 class DepthEvidence:
     """What one view offers to check a pose: object points (N, 3) mm (downsampled masked cloud), the depth
     (H, W) mm with 0 = missing, intrinsics K (3, 3), the object mask (H, W) bool and, optionally, the
-    view's `standardised_colours` (H, W, 3), from which `point_colours` (N, 3) are read."""
+    view's `StandardisedColours`, from which `point_colours` (N, 3) are read."""
 
     points: np.ndarray
     depth: np.ndarray
     K: np.ndarray
     mask: np.ndarray
-    colours: np.ndarray | None = None
+    colours: StandardisedColours | None = None
 
     @cached_property
     def point_colours(self) -> np.ndarray | None:
