@@ -1,12 +1,13 @@
 """Time per pair of the default (shape matching, mask refinement) against the paper's setting.
 
-Both pipelines run on the same pairs, interleaved pair by pair in one process, so a busy machine slows
-both alike. `--prior predicted` (default) uses the network's masks, as a user's `oryon estimate` would,
-and adds a third row: the paper's matching and registration on the default (refined) masks, which
-isolates the cost of the matcher from that of mask refinement. `--prior oracle` gives the GT masks, as
-the oracle rows of an evaluation do (the default then needs no network at all). With predicted masks,
-"paper setting, fp32" is the paper's setting with both encoders in fp32, as every pipeline ran before
-session 8 (`encoder_dtype=auto` now runs lite's text encoder in bf16 where the CPU does so natively).
+The pipelines run on the same pairs, interleaved pair by pair in one process, so a busy machine slows
+all alike. `--prior predicted` (default) uses the network's masks, as a user's `oryon estimate` would,
+and adds rows: "paper matching, default masks" (the paper's matching and registration on the default's
+refined masks, the best pair only) and "default, best mask pair only" (the default matcher on those same
+masks, no pose check) compare the matchers alone, apart from mask refinement and the pose check; "paper
+setting, fp32" is the paper's setting with both encoders in fp32, as every pipeline ran before session 8
+(`encoder_dtype=auto` now runs lite's text encoder in bf16 where the CPU does so natively). `--prior
+oracle` gives the GT masks, as the oracle rows of an evaluation do (the default then needs no network).
 
     .venv/bin/python scripts/bench_pipeline_cost.py data/bench --pairs 30 [--prior oracle]
 """
@@ -40,6 +41,8 @@ def main() -> None:
     if a.prior == "predicted":
         pipes["paper matching, default masks"] = OryonPipeline.from_pretrained("lite", overrides=PAPER_MATCHING)
         pipes["paper setting, fp32"] = OryonPipeline.from_pretrained("lite", overrides=PAPER + ["encoder_dtype=fp32"])
+        pipes["default, best mask pair only"] = OryonPipeline.from_pretrained(
+            "lite", overrides=["mask_refinement.pose_check=1"])
 
     def masks(p):
         if a.prior == "predicted":
@@ -65,6 +68,10 @@ def main() -> None:
     for base in pipes:
         if base != "default":
             print(f"ratio default / {base}: {np.mean(totals['default']) / np.mean(totals[base]):.2f}")
+    if a.prior == "predicted":
+        same_masks = np.mean(totals["default, best mask pair only"]) / np.mean(totals["paper matching, default masks"])
+        print(f"ratio of the matchers on the same masks (default, best mask pair only / paper matching, default "
+              f"masks): {same_masks:.2f}")
 
 
 if __name__ == "__main__":

@@ -57,6 +57,10 @@ for s in 0 99; do  # the session-7 default: no shape words in joint refinement, 
   # shellcheck disable=SC2086
   ev n$s-noshape-pred bench$s-noisy --prior predicted $NOSHAPE
 done
+for s in 0 99; do  # the session-8 pose check: every trial registration in full, not a quick one
+  ev s$s-fullcheck-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check_screen=false
+  ev n$s-fullcheck-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.pose_check_screen=false
+done
 for s in 0 99; do  # the default without the pose check of the joint mask hypotheses
   ev s$s-nopc-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check=1
   ev n$s-nopc-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.pose_check=1

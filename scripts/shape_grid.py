@@ -14,6 +14,7 @@ from pathlib import Path
 SPLITS = (("s0", "seed 0"), ("s99", "seed 99"), ("n0", "seed 0, noisy"), ("n99", "seed 99, noisy"))
 SETTINGS = (  # (run name, matching, verification)
     ("default", "**geometric (the default)**: FPFH both ways", "yes"),
+    ("fullcheck", "geometric, every pose-check trial registered in full (the session-8 default)", "yes"),
     ("noshape", "geometric, no shape words, fp32 text encoder (the session-7 default)", "yes"),
     ("nosize", "geometric, no size or shape words, fp32 text encoder (the session-6 default)", "yes"),
     ("nosmooth", "geometric, raw depth (`depth_smoothing_mm=0`)", "yes"),

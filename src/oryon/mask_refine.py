@@ -89,7 +89,7 @@ class MaskRefineConfig:
         times confidence^pose_check_weight is highest: the wrong object in one view rarely registers
         onto the right one in the other. 1 = the best pair only, no extra registration.
     pose_check_screen: the pairs are compared by a quick registration (`oryon.registration.screening`)
-        and only the chosen one is registered in full.
+        and only the chosen one is registered in full (the next best, should that registration fail).
     """
 
     work_width: int = setting(320, ge=16)

@@ -280,13 +280,18 @@ class OryonPipeline:
             results.append(self._pose_from_masks(anchor, query, mask_a, mask_q, net, dict(timings), cfg=trial_cfg))
             if results[-1].confidence >= check.pose_check_accept:  # agreed on a pose: the others are not tried
                 break
-        best = int(np.argmax([score * max(r.confidence, 1e-3) ** check.pose_check_weight
-                              for (score, _, _), r in zip(hypotheses, results)]))
-        chosen = results[best]
-        if trial_cfg is not self.cfg and len(chosen.matches):  # the chosen pair, registered in full
-            chosen = solve_pose(chosen.matches, anchor, query, chosen.mask_a, chosen.mask_q, self.cfg,
-                                dict(chosen.timings, matching=0.0))
-            results.append(chosen)
+        ranked = np.argsort([-score * max(r.confidence, 1e-3) ** check.pose_check_weight
+                             for (score, _, _), r in zip(hypotheses, results)], kind="stable")
+        chosen = results[ranked[0]]
+        if trial_cfg is not self.cfg:  # the best pair registered in full; should that fail, the next best
+            full = []
+            for trial in (results[k] for k in ranked if len(results[k].matches)):
+                full.append(solve_pose(trial.matches, anchor, query, trial.mask_a, trial.mask_q, self.cfg,
+                                       dict(trial.timings, matching=0.0)))
+                if full[-1].ok:
+                    break
+            chosen = next((r for r in full if r.ok), full[0] if full else chosen)
+            results += full
         for stage in ("matching", "registration"):  # the cost of every hypothesis tried
             chosen.timings[stage] = sum(r.timings.get(stage, 0.0) for r in results)
         return chosen
