@@ -16,6 +16,10 @@ import json
 import time
 from pathlib import Path
 
+from oryon.cli import process_environment
+
+process_environment()  # before torch loads: time what the `oryon` command runs
+
 import numpy as np
 import torch
 

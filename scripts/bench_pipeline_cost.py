@@ -16,6 +16,10 @@ from __future__ import annotations
 import argparse
 import time
 
+from oryon.cli import process_environment
+
+process_environment()  # before torch loads: time what the `oryon` command runs
+
 import numpy as np
 
 from oryon.data.bop import BopDataset
