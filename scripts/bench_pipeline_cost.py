@@ -4,7 +4,7 @@ The pipelines run on the same pairs, interleaved pair by pair in one process, so
 all alike. `--prior predicted` (default) uses the network's masks, as a user's `oryon estimate` would,
 and adds rows: "paper matching, default masks" (the paper's matching and registration on the default's
 refined masks, the best pair only) and "default, best mask pair only" (the default matcher on those same
-masks, no pose check) compare the matchers alone, apart from mask refinement and the pose check; "paper
+masks, no pose check) compare the matchers on the same masks, without the pose check; "paper
 setting, fp32" is the paper's setting with both encoders in fp32, as every pipeline ran before session 8
 (`encoder_dtype=auto` now runs lite's text encoder in bf16 where the CPU does so natively). `--prior
 oracle` gives the GT masks, as the oracle rows of an evaluation do (the default then needs no network).
@@ -72,10 +72,12 @@ def main() -> None:
     for base in pipes:
         if base != "default":
             print(f"ratio default / {base}: {np.mean(totals['default']) / np.mean(totals[base]):.2f}")
-    if a.prior == "predicted":
-        same_masks = np.mean(totals["default, best mask pair only"]) / np.mean(totals["paper matching, default masks"])
-        print(f"ratio of the matchers on the same masks (default, best mask pair only / paper matching, default "
-              f"masks): {same_masks:.2f}")
+    if a.prior == "predicted":  # the two matchers on the same masks: per pair, and their own stages
+        ours, paper = "default, best mask pair only", "paper matching, default masks"
+        own = {name: sum(np.sum(stages[name].get(k, [])) for k in ("matching", "registration")) / len(pairs)
+               for name in (ours, paper)}
+        print(f"the matchers on the same masks ({ours} / {paper}): {np.mean(totals[ours]) / np.mean(totals[paper]):.2f}"
+              f" per pair; matching + registration {own[ours]:.3f} s against {own[paper]:.3f} s")
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ from oryon.data.view import View
 from oryon.errors import OryonInputError
 from oryon.geometry import invert_T, look_at, make_K, make_T
 from oryon.mask_refine import MaskRefineConfig, refine_mask, refine_pair, rgbd_segments
+from oryon.pipeline import OryonPipeline
 from oryon.metrics import (mask_iou, mask_outcome, mask_outcome_table, pair_mask_outcomes,
                            summarize_mask_outcomes)
 
@@ -134,8 +135,6 @@ def test_mask_refine_setting():
 
 def test_pipeline_applies_refinement_to_predicted_masks(scene):
     """predict_masks (the prior of every method) and __call__ return the refined network mask."""
-    from oryon.pipeline import OryonPipeline
-
     pipe = OryonPipeline.from_pretrained("lite")  # mask_refine=joint by default
     view = _view(scene)
     prob, _ = pipe.predict_probabilities(view, view, "wine bottle")
@@ -305,28 +304,35 @@ def _points(scene, mask):
     return backproject(scene.depth, scene.K, mask)[0]
 
 
-def test_pose_check_picks_the_hypotheses_that_agree_on_a_pose(catalog_models, scene):
-    # colour words and histograms left out: the pair score alone prefers the mug in the anchor with
-    # the box in the query (the network is surer of the box there); registration cannot put the mug
-    # onto the box, so the pose check takes the query's mug and its pose
-    from oryon.metrics.pose import adds, query_pose_from_relative
-    from oryon.pipeline import OryonPipeline
+class GivenProbabilities(OryonPipeline):
+    """The pipeline with the network's output replaced by fixed (anchor, query) probabilities."""
 
-    class GivenProbabilities(OryonPipeline):  # the network's output replaced by fixed probabilities
-        def __init__(self, probs, cfg):
-            self.cfg, self.probs = cfg, probs
+    def __init__(self, probs, cfg):
+        self.cfg, self.probs = cfg, probs
 
-        def _network(self, anchor, query, prompt):
-            return {"prob_a": self.probs[0], "prob_q": self.probs[1], "feats_a": None, "feats_q": None}, 0.0
+    def _network(self, anchor, query, prompt):
+        return {"prob_a": self.probs[0], "prob_q": self.probs[1], "feats_a": None, "feats_q": None}, 0.0
 
+
+def _pose_check_case(catalog_models, scene, check: int):
+    """Anchor and query views where the pair score alone (colour words and histograms left out) prefers
+    the mug in the anchor with the box in the query (the network is surer of the box there), and the
+    pipeline checking the best `check` pairs by their pose -> (pipeline, views, query scene)."""
     query = _touching_scene(catalog_models, [4, 1], elevation_deg=30.0, azimuth_deg=60.0, seed=1)
     probs = (_blob_on(scene.masks_visib, [0.8, 0.1, 0.1]), _blob_on(query.masks_visib, [0.8, 0.5]))
-    views = (_view(scene), _view(query))
+    cfg = apply_overrides(PipelineConfig(), ["mask_refinement.colour_weight=0", "mask_refinement.prompt_colour_weight=0",
+                                             f"mask_refinement.pose_check={check}"])
+    return GivenProbabilities(probs, cfg), (_view(scene), _view(query)), query
+
+
+def test_pose_check_picks_the_hypotheses_that_agree_on_a_pose(catalog_models, scene):
+    # registration cannot put the mug onto the box, so the pose check takes the query's mug and its pose
+    from oryon.metrics.pose import adds, query_pose_from_relative
+
     chosen = {}
     for check in (1, 4):
-        cfg = apply_overrides(PipelineConfig(), ["mask_refinement.colour_weight=0", "mask_refinement.prompt_colour_weight=0",
-                                                 f"mask_refinement.pose_check={check}"])
-        chosen[check] = GivenProbabilities(probs, cfg)(*views, "object")
+        pipe, views, query = _pose_check_case(catalog_models, scene, check)
+        chosen[check] = pipe(*views, "object")
     assert mask_iou(chosen[1].mask_q, query.masks_visib[0]) > 0.6 and mask_iou(chosen[1].mask_q, query.masks_visib[1]) < 0.2
     best = chosen[4]
     assert mask_iou(best.mask_a, scene.masks_visib[0]) > 0.8 and mask_iou(best.mask_q, query.masks_visib[1]) > 0.8
@@ -338,7 +344,28 @@ def test_pose_check_picks_the_hypotheses_that_agree_on_a_pose(catalog_models, sc
         catalog_models / "models_info.json")[1]["diameter"]
     assert best.timings["registration"] > chosen[1].timings["registration"]  # every hypothesis tried counts
     # the pairs were compared by quick registrations; the pose reported is the full one of the chosen pair
-    assert cfg.mask_refinement.pose_check_screen
-    full = GivenProbabilities(probs, cfg)(*views, "object", masks=(best.mask_a, best.mask_q))
+    full = pipe(*views, "object", masks=(best.mask_a, best.mask_q))
+    assert full.ok
     np.testing.assert_allclose(best.T_aq, full.T_aq, atol=1e-9)
     assert best.confidence == full.confidence
+
+
+def test_pose_check_trials_are_quick_and_a_failed_full_registration_falls_back(catalog_models, scene, monkeypatch):
+    import oryon.pipeline as pipeline_module
+    from oryon.registration import RegistrationResult
+
+    pipe, views, query = _pose_check_case(catalog_models, scene, 4)
+    first_choice = pipe(*views, "object")
+    real_register, refined = pipeline_module.register, []
+
+    def first_full_registration_fails(P_a, P_q, cfg, **clouds):
+        refined.append(cfg.icp)
+        if cfg.icp and refined.count(True) == 1:
+            return RegistrationResult.failure("made to fail", len(P_a))
+        return real_register(P_a, P_q, cfg, **clouds)
+
+    monkeypatch.setattr(pipeline_module, "register", first_full_registration_fails)
+    fallback = pipe(*views, "object")
+    assert refined[-2:] == [True, True] and not any(refined[:-2])  # quick trials (no ICP), then two full
+    assert fallback.ok and fallback.reason is None
+    assert not (np.array_equal(fallback.mask_a, first_choice.mask_a) and np.array_equal(fallback.mask_q, first_choice.mask_q))

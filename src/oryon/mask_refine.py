@@ -88,8 +88,11 @@ class MaskRefineConfig:
         or until one's pose confidence reaches `pose_check_accept`, and keeps the one whose pair score
         times confidence^pose_check_weight is highest: the wrong object in one view rarely registers
         onto the right one in the other. 1 = the best pair only, no extra registration.
-    pose_check_screen: the pairs are compared by a quick registration (`oryon.registration.screening`)
-        and only the chosen one is registered in full (the next best, should that registration fail).
+    pose_check_screen: the pairs are compared by a quick registration (`oryon.registration.screening`),
+        whose confidence then meets pose_check_accept and pose_check_weight (both chosen on full ones
+        and kept: the same validation AR), and only the chosen pair is registered in full (should that
+        fail, the next best, and so on); the confidence reported is the full one. False: every trial is
+        a full registration (the session-8 check).
     """
 
     work_width: int = setting(320, ge=16)

@@ -10,7 +10,6 @@ and the Python API::
 from __future__ import annotations
 
 import copy
-import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +27,8 @@ from oryon.geometry import backproject, smooth_depth, subsample
 from oryon.io import write_json_atomic
 from oryon.mask_refine import refine_mask, refine_pair_hypotheses
 from oryon.matching import Matches, lift_matches, match_features, match_points
-from oryon.registration import DepthEvidence, RegistrationResult, for_spacing, register, screening
+from oryon.registration import (DepthEvidence, RegistrationConfig, RegistrationResult, for_spacing, register,
+                                screening)
 from oryon.registration.verify import StandardisedColours
 
 EVIDENCE_POINTS = 2000  # object points per view used to verify a pose: plenty for shares, cheap to project
@@ -42,7 +42,8 @@ class PoseResult:
         camera; None when no pose could be estimated (see `reason`).
     mask_a, mask_q: (H, W) bool object masks in each image (predicted, or the prior that was given).
     matches: pixel correspondences used for registration; inliers: (M,) bool over them.
-    confidence: 0..1 from the registration; timings: seconds per stage.
+    confidence: 0..1 from the registration; timings: seconds per stage (with the pose check of predicted
+        masks, matching and registration summed over every registration tried).
     """
 
     T_aq: np.ndarray | None
@@ -80,13 +81,15 @@ class PoseResult:
 
 
 def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
-               cfg: PipelineConfig, timings: dict | None = None) -> PoseResult:
-    """Lift pixel matches to 3D with depth and register them: the path every method shares."""
+               cfg: PipelineConfig, timings: dict | None = None,
+               registration: RegistrationConfig | None = None) -> PoseResult:
+    """Lift pixel matches to 3D with depth and register them (under `registration`, default
+    cfg.registration): the path every method shares."""
     timings = {} if timings is None else timings
     t0 = time.perf_counter()
     P_a, P_q, keep = lift_matches(matches, anchor.depth, anchor.K, query.depth, query.K)
     lifted = matches.subset(keep)
-    clouds, rc = {}, for_spacing(cfg.registration, matches.spacing)
+    clouds, rc = {}, for_spacing(registration or cfg.registration, matches.spacing)
     if rc.icp or rc.verify:
         clouds = {"cloud_a": backproject(anchor.depth, anchor.K, mask_a)[0],
                   "cloud_q": backproject(query.depth, query.K, mask_q)[0]}
@@ -273,24 +276,25 @@ class OryonPipeline:
             return self._pose_from_masks(anchor, query, *hypotheses[0][1:], net, timings)
         # the object is the hypothesis pair whose masks also agree on a pose (see MaskRefineConfig.pose_check)
         check = self.cfg.mask_refinement
-        trial_cfg = (dataclasses.replace(self.cfg, registration=screening(self.cfg.registration))
-                     if check.pose_check_screen else self.cfg)
+        trial = screening(self.cfg.registration) if check.pose_check_screen else self.cfg.registration
         results = []
         for _, mask_a, mask_q in hypotheses:
-            results.append(self._pose_from_masks(anchor, query, mask_a, mask_q, net, dict(timings), cfg=trial_cfg))
+            results.append(self._pose_from_masks(anchor, query, mask_a, mask_q, net, dict(timings),
+                                                 registration=trial))
             if results[-1].confidence >= check.pose_check_accept:  # agreed on a pose: the others are not tried
                 break
         ranked = np.argsort([-score * max(r.confidence, 1e-3) ** check.pose_check_weight
                              for (score, _, _), r in zip(hypotheses, results)], kind="stable")
         chosen = results[ranked[0]]
-        if trial_cfg is not self.cfg:  # the best pair registered in full; should that fail, the next best
+        if trial != self.cfg.registration:  # the best pair registered in full; should that fail, the next best
             full = []
-            for trial in (results[k] for k in ranked if len(results[k].matches)):
-                full.append(solve_pose(trial.matches, anchor, query, trial.mask_a, trial.mask_q, self.cfg,
-                                       dict(trial.timings, matching=0.0)))
+            for tried in (results[k] for k in ranked if len(results[k].matches)):
+                full.append(solve_pose(tried.matches, anchor, query, tried.mask_a, tried.mask_q, self.cfg,
+                                       dict(tried.timings, matching=0.0)))
                 if full[-1].ok:
                     break
-            chosen = next((r for r in full if r.ok), full[0] if full else chosen)
+            if full:  # the first success, else the best pair's failure
+                chosen = full[-1] if full[-1].ok else full[0]
             results += full
         for stage in ("matching", "registration"):  # the cost of every hypothesis tried
             chosen.timings[stage] = sum(r.timings.get(stage, 0.0) for r in results)
@@ -298,9 +302,9 @@ class OryonPipeline:
 
     def _pose_from_masks(self, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
                          net: dict | None, timings: dict, predicted: bool = True,
-                         cfg: PipelineConfig | None = None) -> PoseResult:
-        """Match inside the (H, W) bool masks (`predicted` by the network, or given) and register under
-        `cfg` (default: the pipeline's; the matching settings always are)."""
+                         registration: RegistrationConfig | None = None) -> PoseResult:
+        """Match inside the (H, W) bool masks (`predicted` by the network, or given) and register (under
+        `registration`, default the pipeline's)."""
         descriptor = self.cfg.matching.descriptor
         if predicted and self.cfg.mask_refine == "none":  # the network's own cells, not a resized mask
             cell_a, cell_q = net["prob_a"] > self.cfg.mask_threshold, net["prob_q"] > self.cfg.mask_threshold
@@ -319,7 +323,7 @@ class OryonPipeline:
         else:
             matches = self._match_shape(anchor, query, mask_a, mask_q, net)
         timings["matching"] = time.perf_counter() - t0
-        return solve_pose(matches, anchor, query, mask_a, mask_q, cfg or self.cfg, timings)
+        return solve_pose(matches, anchor, query, mask_a, mask_q, self.cfg, timings, registration)
 
     def _match_shape(self, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
                      net: dict | None) -> Matches:

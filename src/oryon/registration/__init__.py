@@ -46,8 +46,8 @@ class RegistrationConfig:
         points per view) and scored again. Colour weight and sigma, flips, refined count and RANSAC
         iterations were chosen on the validation split (README, `scripts/tune_shape_verify.sh`).
     screen_ransac_iterations, screen_hypotheses: a quick registration for screening many candidate mask
-        pairs (`screening`): this many RANSAC samples and verified hypotheses, no ICP; its confidence is
-        the same depth-consistency score, of unrefined poses.
+        pairs (`screening`): at most this many RANSAC samples and verified hypotheses, no ICP; with
+        `verify` its confidence is the same depth-consistency score, of unrefined poses.
     pointdsc_weights: the released PointDSC (model_best.pkl with its config.json, or the unzipped
         `pretrained_models` folder); pointdsc_random_weights runs seeded random weights instead (checks
         only). PointDSC's own thresholds come from its config.json (metres); inlier_threshold only counts
