@@ -57,9 +57,13 @@ for s in 0 99; do  # the session-7 default: no shape words in joint refinement, 
   # shellcheck disable=SC2086
   ev n$s-noshape-pred bench$s-noisy --prior predicted $NOSHAPE
 done
-for s in 0 99; do  # the session-8 pose check: every trial registration in full, not a quick one
-  ev s$s-fullcheck-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check_screen=false
-  ev n$s-fullcheck-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.pose_check_screen=false
+for s in 0 99; do  # quick trials of the best 4 mask pairs, not 6
+  ev s$s-pc4-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check=4
+  ev n$s-pc4-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.pose_check=4
+done
+for s in 0 99; do  # the session-8 pose check: the best 4 pairs, every trial registration in full
+  ev s$s-fullcheck-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check_screen=false --set pipeline.mask_refinement.pose_check=4
+  ev n$s-fullcheck-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.pose_check_screen=false --set pipeline.mask_refinement.pose_check=4
 done
 for s in 0 99; do  # the default without the pose check of the joint mask hypotheses
   ev s$s-nopc-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check=1

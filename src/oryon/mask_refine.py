@@ -121,7 +121,7 @@ class MaskRefineConfig:
     prompt_colour_weight: float = setting(0.25, ge=0.0)
     prompt_size_weight: float = setting(1.0, ge=0.0)
     prompt_shape_weight: float = setting(1.0, ge=0.0)
-    pose_check: int = setting(4, ge=1)
+    pose_check: int = setting(6, ge=1)
     pose_check_weight: float = setting(0.5, ge=0.0)
     pose_check_accept: float = setting(0.3, ge=0.0)
     pose_check_screen: bool = True
