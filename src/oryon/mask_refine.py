@@ -523,8 +523,9 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     return ranked
 
 
-def _work_resolution(prob: np.ndarray, view: View, cfg: MaskRefineConfig):
-    """The view's depth, intrinsics, image and `prob` at cfg.work_width: (depth, K, rgb, prob)."""
+def work_resolution(prob: np.ndarray, view: View, cfg: MaskRefineConfig):
+    """The view's depth, intrinsics, image and (h, w) `prob`, resized to cfg.work_width, where segments
+    are made: (depth (h, w) mm, K (3, 3), rgb (h, w, 3), prob (h, w))."""
     H, W = view.depth.shape
     w = min(cfg.work_width, W)
     h = max(1, round(H * w / W))
@@ -553,7 +554,7 @@ def refine_pair_hypotheses(probs: tuple[np.ndarray, np.ndarray], views: tuple[Vi
     prompt: the text prompt, whose colour words count with cfg.prompt_colour_weight.
     """
     cfg = cfg or MaskRefineConfig()
-    work = [_work_resolution(p, v, cfg) for p, v in zip(probs, views)]
+    work = [work_resolution(p, v, cfg) for p, v in zip(probs, views)]
     segments = tuple(rgbd_segments(depth, K, cfg) for depth, K, _, _ in work)
     ranked = select_joint((work[0][3], work[1][3]), (work[0][2], work[1][2]), segments, threshold, cfg, prompt, top)
     return [(score, _full_size(a, views[0]), _full_size(q, views[1])) for score, a, q in ranked]
@@ -576,5 +577,5 @@ def refine_mask(prob: np.ndarray, view: View, threshold: float, cfg: MaskRefineC
         (H, W) bool mask at the view's size.
     """
     cfg = cfg or MaskRefineConfig()
-    depth, K, _, prob_work = _work_resolution(prob, view, cfg)
+    depth, K, _, prob_work = work_resolution(prob, view, cfg)
     return _full_size(select_segments(prob_work, rgbd_segments(depth, K, cfg), threshold, cfg), view)
