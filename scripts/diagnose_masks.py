@@ -6,9 +6,9 @@ Per view (two per pair), with the default pipeline's smoothed depth and joint re
 the best 30 joint hypotheses hits the object (IoU >= 0.5); the IoU of the best mask the segments could
 give (every segment lying mostly inside the GT mask); the network's mean probability on the object and
 the highest mean probability of another segment. Printed for the views with a hit and those without.
-Then, per distinct hypothesis: whether three colour words each cover 3 % of its pixels, as they cover
-the texture of an object its description calls "patterned" (`oryon.data.assets`), on the object (IoU
->= 0.5) and off it, for prompts with and without "patterned".
+Then, per distinct hypothesis: whether its pixels are patterned as an object's texture is when its
+description says "patterned" (`oryon.data.descriptions.is_patterned`), on the object (IoU >= 0.5) and
+off it, for prompts with and without "patterned".
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from oryon.data.bop import BopDataset
-from oryon.data.descriptions import COLOUR_WORDS, colour_codes
+from oryon.data.descriptions import PATTERN_MIN_SHARE, PATTERN_MIN_WORDS, is_patterned
 from oryon.data.pairs import load_pairs, pairs_path
 from oryon.evaluation.masks import ground_truth, network_probabilities
 from oryon.mask_refine import refine_pair_hypotheses, rgbd_segments, work_resolution
@@ -27,13 +27,6 @@ from oryon.metrics import mask_iou
 from oryon.pipeline import OryonPipeline
 
 HYPOTHESES = 30
-PATTERN_SHARE, PATTERN_WORDS = 0.03, 3  # as `oryon.data.assets` calls a texture patterned
-
-
-def many_colours(rgb: np.ndarray) -> bool:
-    """Whether PATTERN_WORDS colour words each cover PATTERN_SHARE of (N, 3) uint8 colours."""
-    share = np.bincount(colour_codes(rgb), minlength=len(COLOUR_WORDS)) / max(len(rgb), 1)
-    return int((share >= PATTERN_SHARE).sum()) >= PATTERN_WORDS
 
 
 def view_diagnosis(prob: np.ndarray, view, gt: np.ndarray, cfg) -> tuple[float, float, float]:
@@ -74,7 +67,7 @@ def main() -> None:
             hit = max(mask_iou(h[1 + side], gt) for h in hyps) >= 0.5
             rows.append((hit, *view_diagnosis(probs[2 * i + side], view, gt, cfg)))
             masks = {h[1 + side].tobytes(): h[1 + side] for h in hyps if h[1 + side].any()}.values()
-            patterned += [("patterned" in prompt, mask_iou(m, gt) >= 0.5, many_colours(view.rgb[m])) for m in masks]
+            patterned += [("patterned" in prompt, mask_iou(m, gt) >= 0.5, is_patterned(view.rgb[m])) for m in masks]
     r = np.array(rows)
     for hit, label in ((1, "a hypothesis hits"), (0, "no hypothesis hits")):
         sel = r[:, 0] == hit
@@ -86,8 +79,8 @@ def main() -> None:
     p = np.array(patterned, bool)
     for said in (True, False):
         on, off = (p[(p[:, 0] == said) & (p[:, 1] == hit), 2] for hit in (True, False))
-        print(f"prompt {'with' if said else 'without'} \"patterned\": {PATTERN_WORDS} colour words of >= "
-              f"{PATTERN_SHARE:.0%} in {on.mean():.2f} of {len(on)} hypotheses on the object, "
+        print(f"prompt {'with' if said else 'without'} \"patterned\": {PATTERN_MIN_WORDS} colour words of >= "
+              f"{PATTERN_MIN_SHARE:.0%} in {on.mean():.2f} of {len(on)} hypotheses on the object, "
               f"{off.mean():.2f} of {len(off)} off it")
 
 

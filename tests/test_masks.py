@@ -14,9 +14,9 @@ from oryon.data.view import View
 from oryon.errors import OryonInputError
 from oryon.geometry import invert_T, look_at, make_K, make_T
 from oryon.mask_refine import MaskRefineConfig, refine_mask, refine_pair, rgbd_segments
-from oryon.pipeline import OryonPipeline
 from oryon.metrics import (mask_iou, mask_outcome, mask_outcome_table, pair_mask_outcomes,
                            summarize_mask_outcomes)
+from oryon.pipeline import OryonPipeline
 
 CFG = SynthConfig(width=320, height=240, shadows=False)
 

@@ -25,7 +25,7 @@ from oryon.data import symmetry
 from oryon.data.bop import compute_model_info, write_models_info
 from oryon.data.catalog import (CATALOG_LICENCES, AssetConfig, config_fingerprint, load_catalog_parts,
                                 miniature_entries, tabletop_entries)
-from oryon.data.descriptions import describe, dominant_colours
+from oryon.data.descriptions import describe, dominant_colours, is_patterned
 from oryon.data.meshes import (bake_vertex_colours, fit_parts, load_user_mesh, normalise_parts, surface_samples,
                                write_model_files)
 from oryon.data.taxonomy import CATEGORY_SYNONYMS, SYMMETRY_CANDIDATES, object_category, split_objects
@@ -72,7 +72,7 @@ def object_record(parts: list[trimesh.Trimesh], baked: trimesh.Trimesh, source: 
                                              info["diameter"]))
     size = np.array([info["size_x"], info["size_y"], info["size_z"]])
     colours = dominant_colours(cols)
-    patterned = len(dominant_colours(cols, min_share=0.03, k=5)) >= 3
+    patterned = is_patterned(cols)
     auto_desc, auto_wrong = describe(source.name, size, colours, patterned)
     meta = {"name": source.name, "category": source.category, "description": source.description or auto_desc,
             "synonyms": list(source.synonyms), "misleading": source.misleading or auto_wrong, "colours": colours,

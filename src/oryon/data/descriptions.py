@@ -77,6 +77,14 @@ def dominant_colours(colours: np.ndarray, min_share: float = 0.2, k: int = 2) ->
     return top or [words[order[0]]]
 
 
+PATTERN_MIN_SHARE, PATTERN_MIN_WORDS = 0.03, 3  # a texture is "patterned" with this many colours this common
+
+
+def is_patterned(colours: np.ndarray) -> bool:
+    """Whether PATTERN_MIN_WORDS colour words each cover PATTERN_MIN_SHARE of (N, 3) uint8 colour samples."""
+    return len(dominant_colours(colours, min_share=PATTERN_MIN_SHARE, k=PATTERN_MIN_WORDS)) >= PATTERN_MIN_WORDS
+
+
 def describe(name: str, size_mm: np.ndarray, colours: list[str], patterned: bool) -> tuple[str, str]:
     """(description, misleading description): colour + size / shape words + name, and a wrong version."""
     w, d, h = size_mm
