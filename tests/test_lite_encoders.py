@@ -4,7 +4,7 @@ import warnings
 
 import torch
 
-from oryon.model.efficientnet_lite import EfficientNetLite0Features
+from oryon.model.efficientnet_lite import EfficientNetLite0Classifier, EfficientNetLite0Features
 from oryon.model.encoders import lite_backbone_file, load_state_dict_file
 from oryon.model.minilm import MiniLMSentenceEncoder
 
@@ -27,6 +27,18 @@ def test_efficientnet_lite0_matches_timm():
             for a, b in zip(ours(x), ref(x)):
                 assert a.shape == b.shape
                 torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
+
+
+def test_efficientnet_lite0_classifier_matches_timm():
+    import timm
+    ours = EfficientNetLite0Classifier().eval()
+    ours.load_packaged_weights(load_state_dict_file(lite_backbone_file()))
+    full = timm.create_model("tf_efficientnet_lite0", pretrained=False).eval()
+    full.load_state_dict(dict(zip(full.state_dict(), load_state_dict_file(lite_backbone_file()).values())))
+    torch.manual_seed(0)
+    x = torch.rand(2, 3, 160, 160) * 2 - 1
+    with torch.no_grad():
+        torch.testing.assert_close(ours(x), full(x), atol=1e-4, rtol=1e-4)
 
 
 def test_minilm_matches_sentence_transformers():

@@ -83,6 +83,14 @@ class MaskRefineConfig:
     prompt_shape_weight: (joint) the same for the prompt's shape word ("tall", "flat": height over width
         above / below SHAPE_WORD_RATIOS, the height measured along the supporting plane's normal;
         `shape_word_fit`).
+    prompt_class_weight: (joint, in `OryonPipeline`) exponent of a hypothesis's class grounding score
+        (`oryon.model.grounding`: an ImageNet classifier's view of its crop, `class_crop_px` square,
+        weighed by the similarity of the class names to the prompt, temperature `class_tau`), over the
+        best score among the view's hypotheses, in both views; training-free, so it transfers. 0: off
+        (the classifier does not run).
+    class_candidates: (joint, with prompt_class_weight > 0) this many more object segments of the view,
+        the next by mean probability whatever it is, join the hypotheses on their own, so that an object
+        the network hardly sees can still be found by the classifier.
     pose_check, pose_check_weight, pose_check_accept: (joint, in `OryonPipeline`) the pipeline
         estimates the pose with the best distinct hypothesis pairs in turn, up to `pose_check` of them
         or until one's pose confidence reaches `pose_check_accept`, and keeps the one whose pair score
@@ -121,6 +129,11 @@ class MaskRefineConfig:
     prompt_colour_weight: float = setting(0.25, ge=0.0)
     prompt_size_weight: float = setting(1.0, ge=0.0)
     prompt_shape_weight: float = setting(1.0, ge=0.0)
+    prompt_class_weight: float = setting(0.0, ge=0.0)
+    class_crop_px: int = setting(160, ge=32)
+    class_tau: float = setting(0.1, gt=0.0)
+    class_candidates: int = setting(0, ge=0)
+    class_share: bool = False
     pose_check: int = setting(6, ge=1)
     pose_check_weight: float = setting(0.5, ge=0.0)
     pose_check_accept: float = setting(0.3, ge=0.0)
@@ -438,13 +451,18 @@ def _component(graph, members: np.ndarray, seed: int) -> np.ndarray:
     return out
 
 
-def candidate_objects(mean: np.ndarray, objects: np.ndarray, graph, cfg: MaskRefineConfig) -> list[np.ndarray]:
+def candidate_objects(mean: np.ndarray, objects: np.ndarray, graph, cfg: MaskRefineConfig,
+                      extra: int = 0) -> list[np.ndarray]:
     """The likeliest objects of a view, as (n,) bool segment selections: each of the
     cfg.joint_candidates object segments of highest mean probability, with the segments connected to
-    it through touching segments whose means are at least cfg.join_ratio times its own."""
-    ids = np.flatnonzero(objects & (mean >= cfg.joint_min_prob))
-    ids = ids[np.argsort(-mean[ids], kind="stable")]
-    return [_component(graph, objects & (mean >= cfg.join_ratio * mean[seed]), seed) for seed in ids[: cfg.joint_candidates]]
+    it through touching segments whose means are at least cfg.join_ratio times its own; then the
+    `extra` next object segments by mean probability, each on its own (cfg.class_candidates)."""
+    order = np.flatnonzero(objects)
+    order = order[np.argsort(-mean[order], kind="stable")]
+    seeds = order[mean[order] >= cfg.joint_min_prob][: cfg.joint_candidates]
+    found = [_component(graph, objects & (mean >= cfg.join_ratio * mean[seed]), seed) for seed in seeds]
+    taken = np.logical_or.reduce(found) if found else np.zeros(len(mean), bool)
+    return found + [np.arange(len(mean)) == k for k in order[~taken[order]][:extra]]
 
 
 def named_colour_share(named: np.ndarray, mask: np.ndarray) -> float:
@@ -453,9 +471,28 @@ def named_colour_share(named: np.ndarray, mask: np.ndarray) -> float:
     return max(float(named[mask].mean()) if mask.any() else 0.0, 0.02)
 
 
+def _relative_class_scores(class_scores, side: int, pixels: list[np.ndarray], share: bool = False) -> np.ndarray:
+    """(k,) class grounding scores of a view's k hypothesis masks over their best (at least 1e-3), each
+    distinct mask classified once; ones without class_scores. With `share`, a hypothesis takes the best
+    score of the hypotheses it contains or lies in (half of the smaller inside the larger): the classifier
+    tells objects apart, while the other cues judge how much of the object a hypothesis covers."""
+    if class_scores is None:
+        return np.ones(len(pixels))
+    distinct = {m.tobytes(): m for m in pixels}
+    scores = dict(zip(distinct, class_scores(side, list(distinct.values()))))
+    k = np.array([scores[m.tobytes()] for m in pixels])
+    if share and len(pixels) > 1:
+        flat = np.stack([m.ravel() for m in pixels]).astype(np.float32)
+        inter, size = flat @ flat.T, flat.sum(1)
+        nested = inter >= 0.5 * np.maximum(np.minimum(size[:, None], size[None]), 1)
+        k = np.max(np.where(nested, k[None], 0.0), axis=1)
+    return np.maximum(k / max(k.max(), 1e-12), 1e-3)
+
+
 def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, np.ndarray],
                  segments: tuple[Segments, Segments], threshold: float, cfg: MaskRefineConfig,
-                 prompt: str | None = None, top: int = 1) -> list[tuple[float, np.ndarray, np.ndarray]]:
+                 prompt: str | None = None, top: int = 1,
+                 class_scores=None) -> list[tuple[float, np.ndarray, np.ndarray]]:
     """The `top` best (score, mask_a, mask_q) object hypotheses of both views at work resolution,
     choosing the object jointly, best first.
 
@@ -469,12 +506,16 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     named the share of the hypothesis's pixels of a colour the prompt names (`named_colour_share`);
     times (fit_a fit_q)^prompt_size_weight, fit the hypothesis's `size_word_fit` to the prompt's size word,
     and the same with `shape_word_fit` and prompt_shape_weight for its shape word.
+    class_scores: (view index 0 / 1, k (h, w) bool masks) -> (k,) class grounding scores
+    (`oryon.model.grounding.ClassGrounding` on that view); with it, the pair's score is also multiplied
+    by (class_a class_q)^prompt_class_weight, each over the best of its view.
     A view without hypotheses falls back to `select_segments` in both views (one pair, score 0).
     """
     stats = [_segment_stats(p, s, threshold, cfg) for p, s in zip(probs, segments)]
     hyps = []
     for st, prob, s in zip(stats, probs, segments):
-        h = candidate_objects(st[0], st[1], segment_adjacency(s, cfg.touch_mm), cfg)
+        h = candidate_objects(st[0], st[1], segment_adjacency(s, cfg.touch_mm), cfg,
+                              cfg.class_candidates if class_scores is not None else 0)
         confident = _depth_keep(prob, s, threshold, cfg, st)
         if confident is not None:
             h += _clusters(s, confident, cfg.cluster_mm)
@@ -485,7 +526,7 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     size_word = prompt_size_word(prompt) if prompt and cfg.prompt_size_weight > 0 else None
     shape_word = prompt_shape_word(prompt) if prompt and cfg.prompt_shape_weight > 0 else None
     described = []
-    for prob, rgb, s, hs in zip(probs, rgbs, segments, hyps):
+    for side, (prob, rgb, s, hs) in enumerate(zip(probs, rgbs, segments, hyps)):
         pixels = [(s.labels >= 0) & keep[np.maximum(s.labels, 0)] for keep in hs]
         points = [s.points[m] for m in pixels]
         mass = max(float(prob[prob >= cfg.joint_min_prob].sum()), 1e-6)
@@ -493,22 +534,24 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
         if words:  # colour-coded only where a hypothesis lies: the rest of the image is never read
             named, anywhere = np.zeros(rgb.shape[:2], bool), np.logical_or.reduce(pixels)
             named[anywhere] = np.isin(colour_codes(rgb[anywhere]), [COLOUR_CODE[w] for w in words])
-        described.append((np.array([prob[m].mean() for m in pixels]),
+        described.append((np.array([max(prob[m].mean(), 1e-3) for m in pixels]),  # class candidates: ~0
                           np.array([colour_histogram(rgb[m]) for m in pixels]),
                           np.array([max(principal_extents(x)[0], 1e-3) for x in points]),
                           np.array([max(float(prob[m].sum()) / mass, 0.01) for m in pixels]),
                           np.array([named_colour_share(named, m) if words else 1.0 for m in pixels]),
                           np.array([size_word_fit(size_word, visible_diameter(x)) if size_word else 1.0
                                     for x in points]),
-                          np.array([shape_word_fit(shape_word, x, s.up) for x in points])))
-    (p_a, h_a, e_a, c_a, n_a, z_a, f_a), (p_q, h_q, e_q, c_q, n_q, z_q, f_q) = described
+                          np.array([shape_word_fit(shape_word, x, s.up) for x in points]),
+                          _relative_class_scores(class_scores, side, pixels, cfg.class_share)))
+    (p_a, h_a, e_a, c_a, n_a, z_a, f_a, k_a), (p_q, h_q, e_q, c_q, n_q, z_q, f_q, k_q) = described
     colour = np.sqrt(h_a[:, None] * h_q[None]).sum(-1)  # Bhattacharyya coefficient (ka, kq)
     size = np.minimum(e_a[:, None], e_q[None]) / np.maximum(e_a[:, None], e_q[None])
     score = (p_a[:, None] * p_q[None] * colour ** cfg.colour_weight * size ** cfg.size_weight
              * (c_a[:, None] * c_q[None]) ** cfg.cover_weight
              * (n_a[:, None] * n_q[None]) ** cfg.prompt_colour_weight
              * (z_a[:, None] * z_q[None]) ** cfg.prompt_size_weight
-             * (f_a[:, None] * f_q[None]) ** cfg.prompt_shape_weight)
+             * (f_a[:, None] * f_q[None]) ** cfg.prompt_shape_weight
+             * (k_a[:, None] * k_q[None]) ** cfg.prompt_class_weight)
     ranked, seen = [], set()
     for k in np.argsort(-score, axis=None, kind="stable"):
         ia, iq = np.unravel_index(k, score.shape)
@@ -546,24 +589,27 @@ def _full_size(mask: np.ndarray, view: View) -> np.ndarray:
 
 def refine_pair_hypotheses(probs: tuple[np.ndarray, np.ndarray], views: tuple[View, View], threshold: float,
                            cfg: MaskRefineConfig | None = None, prompt: str | None = None,
-                           top: int = 1) -> list[tuple[float, np.ndarray, np.ndarray]]:
+                           top: int = 1, class_scores=None) -> list[tuple[float, np.ndarray, np.ndarray]]:
     """The `top` best jointly refined (score, (H, W) bool anchor mask, query mask), best first
     (`mask_refine=joint`, see the module doc and `select_joint`).
 
     probs: (h, w) object probabilities of each view at any resolution covering the whole image.
     prompt: the text prompt, whose colour words count with cfg.prompt_colour_weight.
+    class_scores: class grounding of hypotheses (see `select_joint`), called with masks at work resolution.
     """
     cfg = cfg or MaskRefineConfig()
     work = [work_resolution(p, v, cfg) for p, v in zip(probs, views)]
     segments = tuple(rgbd_segments(depth, K, cfg) for depth, K, _, _ in work)
-    ranked = select_joint((work[0][3], work[1][3]), (work[0][2], work[1][2]), segments, threshold, cfg, prompt, top)
+    ranked = select_joint((work[0][3], work[1][3]), (work[0][2], work[1][2]), segments, threshold, cfg, prompt, top,
+                          class_scores)
     return [(score, _full_size(a, views[0]), _full_size(q, views[1])) for score, a, q in ranked]
 
 
 def refine_pair(probs: tuple[np.ndarray, np.ndarray], views: tuple[View, View], threshold: float,
-                cfg: MaskRefineConfig | None = None, prompt: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+                cfg: MaskRefineConfig | None = None, prompt: str | None = None,
+                class_scores=None) -> tuple[np.ndarray, np.ndarray]:
     """Jointly refined (H, W) bool masks of anchor and query: the best of `refine_pair_hypotheses`."""
-    return refine_pair_hypotheses(probs, views, threshold, cfg, prompt)[0][1:]
+    return refine_pair_hypotheses(probs, views, threshold, cfg, prompt, class_scores=class_scores)[0][1:]
 
 
 def refine_mask(prob: np.ndarray, view: View, threshold: float, cfg: MaskRefineConfig | None = None) -> np.ndarray:

@@ -171,6 +171,21 @@ class OryonPipeline:
         self.device = torch.device(self.cfg.device)
         self.model = model.to(self.device).eval()
         self.model.set_encoder_dtype(self.cfg.encoder_dtype)
+        self._grounding = None
+
+    def class_grounding(self):
+        """The `oryon.model.grounding.ClassGrounding` of cfg.mask_refinement (built at first use), on
+        the lite text encoder's MiniLM, or a MiniLM of its own beside another text encoder."""
+        c = self.cfg.mask_refinement
+        if self._grounding is None:
+            from oryon.model.encoders import MiniLMTextEncoder
+            from oryon.model.grounding import ClassGrounding
+
+            text = self.model.text_encoder
+            text = text if isinstance(text, MiniLMTextEncoder) else MiniLMTextEncoder(num_templates=1)
+            self._grounding = ClassGrounding(text.encode_sentences, c.class_crop_px, c.class_tau, str(self.device))
+        self._grounding.configure(c.class_crop_px, c.class_tau)  # cfg may have changed since
+        return self._grounding
 
     @classmethod
     def from_pretrained(cls, name_or_path: str = "lite", cfg: PipelineConfig | None = None,
@@ -232,8 +247,12 @@ class OryonPipeline:
         """Up to `top` (score, mask_a, mask_q) object hypotheses of both views, best first: the
         jointly refined ones for cfg.mask_refine=joint, else the one pair of `image_mask` (score 1)."""
         if self.cfg.mask_refine == "joint":
+            class_scores = None
+            if prompt and self.cfg.mask_refinement.prompt_class_weight > 0:
+                grounding, views = self.class_grounding(), (anchor, query)
+                class_scores = lambda side, masks: grounding(views[side].rgb, masks, prompt)  # noqa: E731
             return refine_pair_hypotheses((prob_a, prob_q), (anchor, query), self.cfg.mask_threshold,
-                                          self.cfg.mask_refinement, prompt, top)
+                                          self.cfg.mask_refinement, prompt, top, class_scores)
         return [(1.0, self.image_mask(prob_a, anchor), self.image_mask(prob_q, query))]
 
     def image_mask(self, prob: np.ndarray, view: View) -> np.ndarray:

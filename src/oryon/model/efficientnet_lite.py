@@ -18,6 +18,8 @@ BN_EPS = 1e-3  # TensorFlow's BatchNorm epsilon, which the weights were trained 
 LITE0_STAGES = ((1, 3, 1, 16, 1), (6, 3, 2, 24, 2), (6, 5, 2, 40, 2), (6, 3, 2, 80, 3),
                 (6, 5, 1, 112, 3), (6, 5, 2, 192, 4), (6, 3, 1, 320, 1))
 STEM_CHANNELS = 32
+HEAD_CHANNELS, IMAGENET_CLASSES = 1280, 1000
+CLASSIFIER_HEAD = ("_conv_head.", "_bn1.", "_fc.")  # names of the packaged classifier's head
 
 
 class SameConv2d(nn.Conv2d):
@@ -93,9 +95,33 @@ class EfficientNetLite0Features(nn.Module):
         return outs
 
     def load_packaged_weights(self, state_dict: dict[str, Tensor]) -> None:
-        """Load the packaged ImageNet state dict by name; its classifier head (``_conv_head``, ``_bn1``,
-        ``_fc``) is not part of the feature extractor."""
-        head = ("_conv_head.", "_bn1.", "_fc.")
-        own = {k: v for k, v in state_dict.items() if not k.startswith(head)}
+        """Load the packaged ImageNet state dict by name; its classifier head (CLASSIFIER_HEAD) is not
+        part of the feature extractor (`EfficientNetLite0Classifier` has it)."""
+        own = {k: v for k, v in state_dict.items() if not k.startswith(CLASSIFIER_HEAD)}
         self.load_state_dict(own, strict=True)
+
+
+class EfficientNetLite0Classifier(nn.Module):
+    """Images (B, 3, H, W), normalised to [-1, 1] -> (B, 1000) ImageNet class logits: the features, then
+    the packaged classifier head (1x1 conv to 1280, BN, ReLU6, global average pool, linear)."""
+
+    def __init__(self):
+        super().__init__()
+        self.features = EfficientNetLite0Features()
+        self._conv_head = nn.Conv2d(LITE0_STAGES[-1][3], HEAD_CHANNELS, 1, bias=False)
+        self._bn1 = _bn(HEAD_CHANNELS)
+        self._fc = nn.Linear(HEAD_CHANNELS, IMAGENET_CLASSES)
+
+    def forward(self, x: Tensor) -> Tensor:
+        x = F.relu6(self._bn1(self._conv_head(self.features(x)[-1])))
+        return self._fc(x.mean((2, 3)))
+
+    def load_packaged_weights(self, state_dict: dict[str, Tensor]) -> None:
+        """Load the packaged ImageNet state dict (features and head) by name."""
+        self.features.load_packaged_weights(state_dict)
+        head = {k: v for k, v in state_dict.items() if k.startswith(CLASSIFIER_HEAD)}
+        self.load_state_dict(head, strict=False)
+        missing = {k for k in self.state_dict() if not k.startswith("features.")} - set(head)
+        if missing:
+            raise RuntimeError(f"missing classifier weights: {sorted(missing)}")
 
