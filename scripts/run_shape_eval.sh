@@ -10,7 +10,8 @@ cd "$(dirname "$0")/.."
 R=${RUNS:-runs/shape}; W=${WORKERS:-2}
 O=.venv/bin/oryon
 NOV="--set pipeline.registration.verify=false"
-NOSHAPE="--set pipeline.mask_refinement.prompt_shape_weight=0 --set pipeline.encoder_dtype=fp32"
+NOCLASS="--set pipeline.mask_refinement.prompt_class_weight=0"
+NOSHAPE="--set pipeline.mask_refinement.prompt_shape_weight=0 --set pipeline.encoder_dtype=fp32 $NOCLASS"
 PAPER="--set pipeline.matching.descriptor=visual $NOV --set pipeline.registration.icp=false --set pipeline.registration.solver=spectral --set pipeline.depth_smoothing_mm=0 --set pipeline.mask_refinement.pose_check=1"
 for s in 0 99; do  # the data, if missing
   [ -f data/bench$s/pairs/test.json ] || $O synth data/bench$s --split test --pairs 200 --seed $s
@@ -57,13 +58,17 @@ for s in 0 99; do  # the session-7 default: no shape words in joint refinement, 
   # shellcheck disable=SC2086
   ev n$s-noshape-pred bench$s-noisy --prior predicted $NOSHAPE
 done
-for s in 0 99; do  # quick trials of the best 4 mask pairs, not 6
-  ev s$s-pc4-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check=4
-  ev n$s-pc4-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.pose_check=4
+for s in 0 99; do  # the session-9 default: no class grounding in joint refinement
+  ev s$s-noclass-pred bench$s --prior predicted $NOCLASS
+  ev n$s-noclass-pred bench$s-noisy --prior predicted $NOCLASS
+done
+for s in 0 99; do  # quick trials of the best 4 mask pairs, not 6 (no class grounding)
+  ev s$s-pc4-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check=4 $NOCLASS
+  ev n$s-pc4-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.pose_check=4 $NOCLASS
 done
 for s in 0 99; do  # the session-8 pose check: the best 4 pairs, every trial registration in full
-  ev s$s-fullcheck-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check_screen=false --set pipeline.mask_refinement.pose_check=4
-  ev n$s-fullcheck-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.pose_check_screen=false --set pipeline.mask_refinement.pose_check=4
+  ev s$s-fullcheck-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check_screen=false --set pipeline.mask_refinement.pose_check=4 $NOCLASS
+  ev n$s-fullcheck-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.pose_check_screen=false --set pipeline.mask_refinement.pose_check=4 $NOCLASS
 done
 for s in 0 99; do  # the default without the pose check of the joint mask hypotheses
   ev s$s-nopc-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check=1

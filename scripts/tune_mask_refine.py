@@ -9,6 +9,11 @@ The network's probabilities of both views of the first `--limit` pairs are compu
 the mask outcome counts over all views (hit / partial / miss / empty; misses on another object or on
 the background), with mask_refine=none as the first row. `--mode joint` tunes the joint refinement
 (`mask_refine=joint`, both views of a pair together).
+
+`--network-prompt object` gives the network the word "object" (or another variant of
+`oryon.data.prompts`) while the refinement still reads the pair's own prompt: on validation objects,
+which the network was trained on, this stands in for an object it has never seen, so that training-free
+cues (colour, size and shape words, class grounding) can be judged where the network cannot ground.
 """
 from __future__ import annotations
 
@@ -18,6 +23,7 @@ from pathlib import Path
 
 from oryon.data.bop import BopDataset
 from oryon.data.pairs import load_pairs, pairs_path
+from oryon.data.prompts import PROMPT_VARIANTS
 from oryon.evaluation.masks import ground_truth, markdown_header, markdown_row, network_probabilities, score_masks
 from oryon.pipeline import OryonPipeline
 
@@ -31,13 +37,16 @@ def main() -> None:
     ap.add_argument("--cache")
     ap.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...")
     ap.add_argument("--mode", default="depth", choices=["depth", "joint"], help="the refinement the grid tunes")
+    ap.add_argument("--network-prompt", default="full", choices=PROMPT_VARIANTS,
+                    help="the prompt variant the network sees (the refinement reads the full prompt)")
     a = ap.parse_args()
     if a.split == "test":
         raise SystemExit("tune on a validation split (e.g. `oryon synth DATA --split train --seed 7`), not on test")
     ds = BopDataset(a.data, a.split)
     pairs = load_pairs(pairs_path(a.data, a.split))[: a.limit]
     pipe = OryonPipeline.from_pretrained(a.model)
-    probs = network_probabilities(pipe, ds, pairs, cache=Path(a.cache) if a.cache else Path(a.data) / f"mask_probs_{a.split}.npz")
+    default_cache = Path(a.data) / f"mask_probs_{a.split}{'' if a.network_prompt == 'full' else '_' + a.network_prompt}.npz"
+    probs = network_probabilities(pipe, ds, pairs, a.network_prompt, cache=Path(a.cache) if a.cache else default_cache)
     truth = ground_truth(ds, pairs)
     keys = [g.split("=", 1)[0] for g in a.grid]
     values = [g.split("=", 1)[1].split(",") for g in a.grid]

@@ -54,7 +54,7 @@ def test_grounding_scores_the_object_the_prompt_names(grounding, scene):
     mug, bottle = scene.masks_visib[0], scene.masks_visib[1]
     for prompt, target, other in (("white mug", mug, bottle), ("wine bottle", bottle, mug)):
         k_target, k_other = grounding(scene.rgb, [target, other], prompt)
-        assert k_target > 5 * k_other, prompt
+        assert k_target > 3 * k_other, prompt
 
 
 @requires_catalogs
@@ -72,7 +72,7 @@ def test_joint_refinement_follows_class_grounding(grounding, scene):
         assert mask_iou(mask, target) > 0.8 and mask_iou(mask, other) < 0.15, prompt
     prob = _blob_on(scene.masks_visib, [0.5, 0.02, 0.02])  # the bottle is no candidate of the network's
     scores = lambda side, masks: grounding(views[side].rgb, masks, "a wine bottle")  # noqa: E731
-    strong = MaskRefineConfig(**{**cfg.__dict__, "prompt_class_weight": 2.0})
+    strong = MaskRefineConfig(**{**cfg.__dict__, "prompt_class_weight": 4.0})
     assert mask_iou(refine_pair((prob, prob), views, 0.3, strong, "a wine bottle", class_scores=scores)[0], mug) > 0.8
     found = MaskRefineConfig(**{**strong.__dict__, "class_candidates": 3})
     mask, _ = refine_pair((prob, prob), views, 0.3, found, "a wine bottle", class_scores=scores)

@@ -140,8 +140,9 @@ def test_pipeline_applies_refinement_to_predicted_masks(scene):
     prob, _ = pipe.predict_probabilities(view, view, "wine bottle")
     smoothed = pipe.smoothed_views(view, view)  # refinement reads the depth the pipeline smooths
     assert not np.array_equal(smoothed[0].depth, view.depth)
+    grounding = pipe.class_grounding()  # joint refinement reads the classifier's view of each hypothesis too
     expected = refine_pair((prob, prob), smoothed, pipe.cfg.mask_threshold, pipe.cfg.mask_refinement,
-                           "wine bottle")
+                           "wine bottle", lambda side, masks: grounding(smoothed[side].rgb, masks, "wine bottle"))
     mask_a, mask_q = pipe.predict_masks(view, view, "wine bottle")
     assert np.array_equal(mask_a, expected[0]) and np.array_equal(mask_q, expected[1])
     result = pipe(view, view, "wine bottle")
@@ -315,13 +316,13 @@ class GivenProbabilities(OryonPipeline):
 
 
 def _pose_check_case(catalog_models, scene, check: int):
-    """Anchor and query views where the pair score alone (colour words and histograms left out) prefers
+    """Anchor and query views where the pair score alone (colour words, histograms and class grounding left out) prefers
     the mug in the anchor with the box in the query (the network is surer of the box there), and the
     pipeline checking the best `check` pairs by their pose -> (pipeline, views, query scene)."""
     query = _touching_scene(catalog_models, [4, 1], elevation_deg=30.0, azimuth_deg=60.0, seed=1)
     probs = (_blob_on(scene.masks_visib, [0.8, 0.1, 0.1]), _blob_on(query.masks_visib, [0.8, 0.5]))
     cfg = apply_overrides(PipelineConfig(), ["mask_refinement.colour_weight=0", "mask_refinement.prompt_colour_weight=0",
-                                             f"mask_refinement.pose_check={check}"])
+                                             "mask_refinement.prompt_class_weight=0", f"mask_refinement.pose_check={check}"])
     return GivenProbabilities(probs, cfg), (_view(scene), _view(query)), query
 
 

@@ -88,6 +88,9 @@ class MaskRefineConfig:
         weighed by the similarity of the class names to the prompt, temperature `class_tau`), over the
         best score among the view's hypotheses, in both views; training-free, so it transfers. 0: off
         (the classifier does not run).
+    class_share: a hypothesis takes the best class score of the hypotheses it contains or lies in (half
+        of the smaller inside the larger), so that the classifier tells objects apart and leaves how much
+        of one a hypothesis covers to the other cues.
     class_candidates: (joint, with prompt_class_weight > 0) this many more object segments of the view,
         the next by mean probability whatever it is, join the hypotheses on their own, so that an object
         the network hardly sees can still be found by the classifier.
@@ -129,11 +132,11 @@ class MaskRefineConfig:
     prompt_colour_weight: float = setting(0.25, ge=0.0)
     prompt_size_weight: float = setting(1.0, ge=0.0)
     prompt_shape_weight: float = setting(1.0, ge=0.0)
-    prompt_class_weight: float = setting(0.0, ge=0.0)
-    class_crop_px: int = setting(160, ge=32)
-    class_tau: float = setting(0.1, gt=0.0)
+    prompt_class_weight: float = setting(1.0, ge=0.0)
+    class_crop_px: int = setting(128, ge=32)
+    class_tau: float = setting(0.2, gt=0.0)
     class_candidates: int = setting(0, ge=0)
-    class_share: bool = False
+    class_share: bool = True
     pose_check: int = setting(6, ge=1)
     pose_check_weight: float = setting(0.5, ge=0.0)
     pose_check_accept: float = setting(0.3, ge=0.0)

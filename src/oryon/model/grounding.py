@@ -62,7 +62,7 @@ class ClassGrounding:
     crop_px: side of the classifier's input crops; tau: temperature of the class weights.
     """
 
-    def __init__(self, encode_text, crop_px: int = 160, tau: float = 0.1, device: str = "cpu"):
+    def __init__(self, encode_text, crop_px: int = 128, tau: float = 0.2, device: str = "cpu"):
         from safetensors.torch import load_file
 
         from oryon.model.efficientnet_lite import EfficientNetLite0Classifier
