@@ -22,7 +22,7 @@ from oryon.data.bop import BopDataset
 from oryon.data.descriptions import PATTERN_MIN_SHARE, PATTERN_MIN_WORDS, is_patterned
 from oryon.data.pairs import load_pairs, pairs_path
 from oryon.evaluation.masks import ground_truth, network_probabilities
-from oryon.mask_refine import refine_pair_hypotheses, rgbd_segments, work_resolution
+from oryon.mask_refine import rgbd_segments, work_resolution
 from oryon.metrics import mask_iou
 from oryon.pipeline import OryonPipeline
 
@@ -61,8 +61,7 @@ def main() -> None:
     for i in range(len(pairs)):
         (view_a, gt_a, _, prompt), (view_q, gt_q, _, _) = truth[2 * i], truth[2 * i + 1]
         views = pipe.smoothed_views(view_a, view_q)
-        hyps = refine_pair_hypotheses((probs[2 * i], probs[2 * i + 1]), views, pipe.cfg.mask_threshold, cfg,
-                                      prompt, top=HYPOTHESES)
+        hyps = pipe.pair_mask_hypotheses(probs[2 * i], probs[2 * i + 1], *views, prompt, top=HYPOTHESES)
         for side, (view, gt) in enumerate(zip(views, (gt_a, gt_q))):
             hit = max(mask_iou(h[1 + side], gt) for h in hyps) >= 0.5
             rows.append((hit, *view_diagnosis(probs[2 * i + side], view, gt, cfg)))

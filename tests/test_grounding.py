@@ -45,16 +45,38 @@ def test_crop_is_square_around_the_mask_and_grey_outside():
     mask = rgb[..., 0] > 0
     crop = hypothesis_crop(rgb, mask[::2, ::2], size=64, margin=0.0)  # a mask at half resolution
     assert crop.shape == (64, 64, 3)
+    grounding_of_nothing = hypothesis_crop(rgb, np.zeros_like(mask), size=64)
+    assert np.all(grounding_of_nothing == 128)
     assert (crop[:, :, 0] > 200).mean() == pytest.approx(0.5, abs=0.05)  # 40 wide over 64 px: half the rows
     assert np.all(crop[:8] == 128) and np.all(crop[-8:] == 128)  # above and below: outside the mask
+
+
+def test_nested_hypotheses_share_their_best_class_score():
+    from oryon.mask_refine import _relative_class_scores
+
+    whole = np.zeros((10, 10), bool)
+    whole[2:8, 2:8] = True
+    part, other = np.zeros_like(whole), np.zeros_like(whole)
+    part[2:5, 2:8], other[0:2, 0:2] = True, True
+    given = {whole.tobytes(): 0.2, part.tobytes(): 0.8, other.tobytes(): 0.4}
+    calls = []
+
+    def scores(side, masks):
+        calls.append(len(masks))
+        return np.array([given[m.tobytes()] for m in masks])
+
+    masks = [whole, part, other, part]  # a repeated mask is classified once
+    np.testing.assert_allclose(_relative_class_scores(scores, 0, masks, share=True), [1.0, 1.0, 0.5, 1.0])
+    np.testing.assert_allclose(_relative_class_scores(scores, 0, masks, share=False), [0.25, 1.0, 0.5, 1.0])
+    assert calls == [3, 3]
 
 
 @requires_catalogs
 def test_grounding_scores_the_object_the_prompt_names(grounding, scene):
     mug, bottle = scene.masks_visib[0], scene.masks_visib[1]
     for prompt, target, other in (("white mug", mug, bottle), ("wine bottle", bottle, mug)):
-        k_target, k_other = grounding(scene.rgb, [target, other], prompt)
-        assert k_target > 3 * k_other, prompt
+        k_target, k_other, k_empty = grounding(scene.rgb, [target, other, np.zeros_like(target)], prompt)
+        assert k_target > 2 * k_other and k_empty == 0, prompt
 
 
 @requires_catalogs

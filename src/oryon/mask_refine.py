@@ -16,7 +16,10 @@ and the share of each view's probability they cover; the best pair is the object
 touching segments of nearly as high probability (one object cut into several segments, e.g. a mug
 and its handle), and the objects that `depth` would keep (its segments clustered in 3D). When
 the network puts more probability on a neighbour than on the object in one view, the object's
-likeness to what it found in the other view can still pick the right segment.
+likeness to what it found in the other view can still pick the right segment. Training-free cues from
+the prompt weigh the pairs too: its colour, size and shape words, and what an ImageNet classifier sees
+in each hypothesis (class grounding, `oryon.model.grounding`, through a `class_scores` callable: this
+module stays free of torch).
 """
 from __future__ import annotations
 
@@ -84,16 +87,20 @@ class MaskRefineConfig:
         above / below SHAPE_WORD_RATIOS, the height measured along the supporting plane's normal;
         `shape_word_fit`).
     prompt_class_weight: (joint, in `OryonPipeline`) exponent of a hypothesis's class grounding score
-        (`oryon.model.grounding`: an ImageNet classifier's view of its crop, `class_crop_px` square,
-        weighed by the similarity of the class names to the prompt, temperature `class_tau`), over the
-        best score among the view's hypotheses, in both views; training-free, so it transfers. 0: off
-        (the classifier does not run).
-    class_share: a hypothesis takes the best class score of the hypotheses it contains or lies in (half
-        of the smaller inside the larger), so that the classifier tells objects apart and leaves how much
-        of one a hypothesis covers to the other cues.
+        (`oryon.model.grounding`: an ImageNet classifier's view of its crop, weighed by the similarity
+        of the class names to the prompt), over the best score among the view's hypotheses, in both
+        views; training-free, so it transfers. 0: off (the classifier does not run).
+    class_crop_px: (joint) side of the classifier's square crops (px); 128 was as good as 224 on
+        validation and costs a third.
+    class_tau: (joint) temperature of the class weights, softmax over the 1000 classes of the prompt's
+        cosine with each class name: higher spreads the weight over more classes.
+    class_share: (joint) a hypothesis takes the best class score of the hypotheses it contains or lies
+        in (half of the smaller inside the larger), so that the classifier tells objects apart and leaves
+        how much of one a hypothesis covers to the other cues; False: each hypothesis its own score.
     class_candidates: (joint, with prompt_class_weight > 0) this many more object segments of the view,
-        the next by mean probability whatever it is, join the hypotheses on their own, so that an object
-        the network hardly sees can still be found by the classifier.
+        the next by mean probability whatever it is, join the hypotheses on their own. Class scores only
+        lower the other hypotheses (each is over its view's best), so such a candidate, floored at
+        probability 1e-3, wins only under a high prompt_class_weight (validation: not worth it).
     pose_check, pose_check_weight, pose_check_accept: (joint, in `OryonPipeline`) the pipeline
         estimates the pose with the best distinct hypothesis pairs in turn, up to `pose_check` of them
         or until one's pose confidence reaches `pose_check_accept`, and keeps the one whose pair score
@@ -515,10 +522,12 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     A view without hypotheses falls back to `select_segments` in both views (one pair, score 0).
     """
     stats = [_segment_stats(p, s, threshold, cfg) for p, s in zip(probs, segments)]
+    grounded = class_scores is not None and cfg.prompt_class_weight > 0
+    class_scores = class_scores if grounded else None
     hyps = []
     for st, prob, s in zip(stats, probs, segments):
         h = candidate_objects(st[0], st[1], segment_adjacency(s, cfg.touch_mm), cfg,
-                              cfg.class_candidates if class_scores is not None else 0)
+                              cfg.class_candidates if grounded else 0)
         confident = _depth_keep(prob, s, threshold, cfg, st)
         if confident is not None:
             h += _clusters(s, confident, cfg.cluster_mm)

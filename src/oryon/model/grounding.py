@@ -37,9 +37,9 @@ def imagenet_class_names() -> list[str]:
 
 
 def hypothesis_crop(rgb: np.ndarray, mask: np.ndarray, size: int, margin: float = 0.15) -> np.ndarray:
-    """(size, size, 3) uint8 square crop of (H, W, 3) `rgb` around the (h, w) bool `mask` (any resolution
-    of the same aspect: it is scaled to the image), `margin` of its longer side on each side, grey outside
-    the mask."""
+    """(size, size, 3) uint8 square crop of (H, W, 3) `rgb` around the (h, w) bool `mask` (the image's
+    size, or a smaller one of the same aspect such as refinement's work resolution: it is scaled to the
+    image), `margin` of its longer side on each side, grey outside the mask."""
     H, W = rgb.shape[:2]
     if mask.shape != (H, W):
         mask = cv2.resize(mask.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST) > 0
@@ -50,8 +50,8 @@ def hypothesis_crop(rgb: np.ndarray, mask: np.ndarray, size: int, margin: float 
     scale = size / (max(ys.max() + 1 - ys.min(), xs.max() + 1 - xs.min()) * (1 + 2 * margin))
     image = np.where(mask[..., None], rgb, np.uint8(GREY))
     M = np.float32([[scale, 0, size / 2 - cx * scale], [0, scale, size / 2 - cy * scale]])
-    return cv2.warpAffine(image, M, (size, size), flags=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR,
-                          borderValue=(GREY, GREY, GREY))
+    # bilinear both ways (warpAffine has no area filter): what the default's validation numbers used
+    return cv2.warpAffine(image, M, (size, size), flags=cv2.INTER_LINEAR, borderValue=(GREY, GREY, GREY))
 
 
 class ClassGrounding:
@@ -100,8 +100,11 @@ class ClassGrounding:
         return torch.softmax(self.classifier(x / 127.5 - 1.0), dim=1)
 
     def __call__(self, rgb: np.ndarray, masks: list[np.ndarray], prompt: str) -> np.ndarray:
-        """(k,) scores in [0, 1] of k (h, w) bool hypothesis masks on the (H, W, 3) uint8 image `rgb`."""
-        if not masks:
-            return np.zeros(0)
-        crops = np.stack([hypothesis_crop(rgb, m, self.crop_px) for m in masks])
-        return (self.class_probabilities(crops) @ self.class_weights(prompt)).cpu().numpy().astype(np.float64)
+        """(k,) scores in [0, 1] of k (h, w) bool hypothesis masks on the (H, W, 3) uint8 image `rgb`; an
+        empty mask scores 0."""
+        scores = np.zeros(len(masks))
+        filled = [i for i, m in enumerate(masks) if m.any()]
+        if filled:
+            crops = np.stack([hypothesis_crop(rgb, masks[i], self.crop_px) for i in filled])
+            scores[filled] = (self.class_probabilities(crops) @ self.class_weights(prompt)).cpu().numpy()
+        return scores
