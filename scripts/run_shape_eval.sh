@@ -10,7 +10,8 @@ cd "$(dirname "$0")/.."
 R=${RUNS:-runs/shape}; W=${WORKERS:-2}
 O=.venv/bin/oryon
 NOV="--set pipeline.registration.verify=false"
-NOCLASS="--set pipeline.mask_refinement.prompt_class_weight=0"
+NOCP="--set pipeline.mask_refinement.counterpart_candidates=0"
+NOCLASS="--set pipeline.mask_refinement.prompt_class_weight=0 $NOCP"
 NOSHAPE="--set pipeline.mask_refinement.prompt_shape_weight=0 --set pipeline.encoder_dtype=fp32 $NOCLASS"
 PAPER="--set pipeline.matching.descriptor=visual $NOV --set pipeline.registration.icp=false --set pipeline.registration.solver=spectral --set pipeline.depth_smoothing_mm=0 --set pipeline.mask_refinement.pose_check=1"
 for s in 0 99; do  # the data, if missing
@@ -57,6 +58,10 @@ for s in 0 99; do  # the session-7 default: no shape words in joint refinement, 
   ev s$s-noshape-pred bench$s --prior predicted $NOSHAPE
   # shellcheck disable=SC2086
   ev n$s-noshape-pred bench$s-noisy --prior predicted $NOSHAPE
+done
+for s in 0 99; do  # the session-10 default: no counterpart search in the pose check
+  ev s$s-nocounterpart-pred bench$s --prior predicted $NOCP
+  ev n$s-nocounterpart-pred bench$s-noisy --prior predicted $NOCP
 done
 for s in 0 99; do  # the session-9 default: no class grounding in joint refinement
   ev s$s-noclass-pred bench$s --prior predicted $NOCLASS

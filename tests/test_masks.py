@@ -370,3 +370,28 @@ def test_pose_check_trials_are_quick_and_a_failed_full_registration_falls_back(c
     assert refined[-2:] == [True, True] and not any(refined[:-2])  # quick trials (no ICP), then two full
     assert fallback.ok and fallback.reason is None
     assert not (np.array_equal(fallback.mask_a, first_choice.mask_a) and np.array_equal(fallback.mask_q, first_choice.mask_q))
+
+
+def test_pose_check_finds_the_counterpart_the_network_misses(catalog_models, scene):
+    # the network finds the mug in the anchor but gives the query's mug no probability (a miss on the
+    # plate beside it): the mug's counterparts in the query join the pose check, and the one that
+    # agrees on a pose is the query's mug
+    query = _touching_scene(catalog_models, [2, 1], elevation_deg=45.0, azimuth_deg=60.0, seed=2)
+    probs = (_blob_on(scene.masks_visib, [0.8, 0.02, 0.02]), _blob_on(query.masks_visib, [0.5, 0.0]))
+    views = (_view(scene), _view(query))
+    chosen = {}
+    for count in (0, 2):
+        cfg = apply_overrides(PipelineConfig(), ["mask_refinement.prompt_class_weight=0", "mask_refinement.pose_check=4",
+                                                 f"mask_refinement.counterpart_candidates={count}"])
+        chosen[count] = GivenProbabilities(probs, cfg)(*views, "object")
+    plate, mug = query.masks_visib
+    assert mask_iou(chosen[0].mask_q, plate) > 0.8
+    best = chosen[2]
+    assert mask_iou(best.mask_a, scene.masks_visib[0]) > 0.8 and mask_iou(best.mask_q, mug) > 0.8
+    assert best.ok and best.confidence > chosen[0].confidence
+    from oryon.metrics.pose import adds, query_pose_from_relative
+
+    T_m2c = query_pose_from_relative(best.T_aq, scene.gts[0]["T_m2c"])
+    mug_mesh = bop._load_mesh(str(bop.model_path(catalog_models, 1)))
+    assert adds(T_m2c, query.gts[1]["T_m2c"], mug_mesh.vertices) < 0.1 * bop.read_models_info(
+        catalog_models / "models_info.json")[1]["diameter"]

@@ -19,7 +19,9 @@ the network puts more probability on a neighbour than on the object in one view,
 likeness to what it found in the other view can still pick the right segment. Training-free cues from
 the prompt weigh the pairs too: its colour, size and shape words, and what an ImageNet classifier sees
 in each hypothesis (class grounding, `oryon.model.grounding`, through a `class_scores` callable: this
-module stays free of torch).
+module stays free of torch). Where the network misses the object in one view, the best pair's
+hypothesis in the other view is also paired with its likest segments there (counterparts), for the
+pipeline's pose check to judge.
 """
 from __future__ import annotations
 
@@ -101,6 +103,13 @@ class MaskRefineConfig:
         the next by mean probability whatever it is, join the hypotheses on their own. Class scores only
         lower the other hypotheses (each is over its view's best), so such a candidate, floored at
         probability 1e-3, wins only under a high prompt_class_weight (validation: not worth it).
+    counterpart_candidates: (joint, with the pose check) for each view's hypothesis in the best pair,
+        this many object segments of the other view, the likest to it by colour histogram and size
+        whatever their probability, are paired with it as extra hypotheses after the `top` ranked ones:
+        where the network misses the object in one view but finds it in the other, the pose check can
+        still find its counterpart. 0: off.
+    counterpart_weight: (joint) such a pair scores the best pair's score times this times the colour
+        likeness (Bhattacharyya coefficient, ^colour_weight) of the two masks.
     pose_check, pose_check_weight, pose_check_accept: (joint, in `OryonPipeline`) the pipeline
         estimates the pose with the best distinct hypothesis pairs in turn, up to `pose_check` of them
         or until one's pose confidence reaches `pose_check_accept`, and keeps the one whose pair score
@@ -144,6 +153,8 @@ class MaskRefineConfig:
     class_tau: float = setting(0.2, gt=0.0)
     class_candidates: int = setting(0, ge=0)
     class_share: bool = True
+    counterpart_candidates: int = setting(2, ge=0)
+    counterpart_weight: float = setting(1.0, ge=0.0)
     pose_check: int = setting(6, ge=1)
     pose_check_weight: float = setting(0.5, ge=0.0)
     pose_check_accept: float = setting(0.3, ge=0.0)
@@ -504,7 +515,8 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
                  prompt: str | None = None, top: int = 1,
                  class_scores=None) -> list[tuple[float, np.ndarray, np.ndarray]]:
     """The `top` best (score, mask_a, mask_q) object hypotheses of both views at work resolution,
-    choosing the object jointly, best first.
+    choosing the object jointly, best first; with cfg.counterpart_candidates and top > 1, the
+    best pair's `_counterparts` follow them.
 
     probs, rgbs: (h, w) probabilities and (h, w, 3) uint8 images of each view; segments: theirs.
     The hypotheses of a view are its `candidate_objects` and the objects `select_segments` would keep
@@ -575,7 +587,45 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
                                                for st, h, i, prob, s in zip(stats, hyps, (ia, iq), probs, segments))))
         if len(ranked) == top:
             break
+    if cfg.counterpart_candidates > 0 and top > 1:  # only a pose check can tell a counterpart is right
+        best = np.unravel_index(np.argmax(score), score.shape)
+        known = {(a.tobytes(), q.tobytes()) for _, a, q in ranked}
+        ranked += [pair for pair in _counterparts(best, float(score.max()), hyps, (h_a, h_q), (e_a, e_q), stats,
+                                                  probs, rgbs, segments, threshold, cfg)
+                   if (pair[1].tobytes(), pair[2].tobytes()) not in known]
     return ranked
+
+
+def _counterparts(best, best_score: float, hyps, hists, extents, stats, probs, rgbs, segments,
+                  threshold: float, cfg: MaskRefineConfig) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """(score, mask_a, mask_q) pairs of each hypothesis of the `best` pair (index per view) with the
+    cfg.counterpart_candidates object segments, or pairs of touching ones, of the other view likest to
+    it (colour histogram Bhattacharyya coefficient times the ratio of the largest 3D extents), outside
+    that view's best hypothesis and whatever their probability (see MaskRefineConfig.counterpart_candidates)."""
+    out = []
+    for side in (0, 1):
+        other = 1 - side
+        s, (_, objects, _) = segments[other], stats[other]
+        taken = hyps[other][best[other]]
+        ids = np.flatnonzero(objects & ~taken)
+        if len(ids) == 0:
+            continue
+        # an object is often cut into two touching segments (a mug's inside and outside)
+        touching = segment_adjacency(s, cfg.touch_mm)[ids][:, ids].tocoo()
+        selections = [np.isin(np.arange(s.count), ids[[i]]) for i in range(len(ids))]
+        selections += [np.isin(np.arange(s.count), ids[[i, j]]) for i, j in zip(touching.row, touching.col) if i < j]
+        pixels = [(s.labels >= 0) & sel[np.maximum(s.labels, 0)] for sel in selections]
+        hist = np.array([colour_histogram(rgbs[other][m]) for m in pixels])
+        extent = np.array([max(principal_extents(s.points[m])[0], 1e-3) for m in pixels])
+        colour = np.sqrt(hist * hists[side][best[side]]).sum(-1)
+        e = extents[side][best[side]]
+        likeness = colour * np.minimum(extent, e) / np.maximum(extent, e)
+        seed_mask = _with_border(hyps[side][best[side]], probs[side] > threshold, segments[side], stats[side][1], cfg)
+        for j in np.argsort(-likeness, kind="stable")[: cfg.counterpart_candidates]:
+            mask = _with_border(selections[j], np.zeros_like(probs[other], bool), s, objects, cfg)
+            pair_score = float(best_score * cfg.counterpart_weight * colour[j] ** cfg.colour_weight)
+            out.append((pair_score, seed_mask, mask) if side == 0 else (pair_score, mask, seed_mask))
+    return out
 
 
 def work_resolution(prob: np.ndarray, view: View, cfg: MaskRefineConfig):
