@@ -536,9 +536,9 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     stats = [_segment_stats(p, s, threshold, cfg) for p, s in zip(probs, segments)]
     grounded = class_scores is not None and cfg.prompt_class_weight > 0
     class_scores = class_scores if grounded else None
-    hyps = []
-    for st, prob, s in zip(stats, probs, segments):
-        h = candidate_objects(st[0], st[1], segment_adjacency(s, cfg.touch_mm), cfg,
+    hyps, graphs = [], [segment_adjacency(s, cfg.touch_mm) for s in segments]
+    for st, prob, s, graph in zip(stats, probs, segments, graphs):
+        h = candidate_objects(st[0], st[1], graph, cfg,
                               cfg.class_candidates if grounded else 0)
         confident = _depth_keep(prob, s, threshold, cfg, st)
         if confident is not None:
@@ -591,17 +591,18 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
         best = np.unravel_index(np.argmax(score), score.shape)
         known = {(a.tobytes(), q.tobytes()) for _, a, q in ranked}
         ranked += [pair for pair in _counterparts(best, float(score.max()), hyps, (h_a, h_q), (e_a, e_q), stats,
-                                                  probs, rgbs, segments, threshold, cfg)
+                                                  probs, rgbs, segments, graphs, threshold, cfg)
                    if (pair[1].tobytes(), pair[2].tobytes()) not in known]
     return ranked
 
 
-def _counterparts(best, best_score: float, hyps, hists, extents, stats, probs, rgbs, segments,
+def _counterparts(best, best_score: float, hyps, hists, extents, stats, probs, rgbs, segments, graphs,
                   threshold: float, cfg: MaskRefineConfig) -> list[tuple[float, np.ndarray, np.ndarray]]:
     """(score, mask_a, mask_q) pairs of each hypothesis of the `best` pair (index per view) with the
     cfg.counterpart_candidates object segments, or pairs of touching ones, of the other view likest to
     it (colour histogram Bhattacharyya coefficient times the ratio of the largest 3D extents), outside
-    that view's best hypothesis and whatever their probability (see MaskRefineConfig.counterpart_candidates)."""
+    that view's best hypothesis and whatever their probability (see MaskRefineConfig.counterpart_candidates).
+    graphs: each view's `segment_adjacency`."""
     out = []
     for side in (0, 1):
         other = 1 - side
@@ -611,7 +612,7 @@ def _counterparts(best, best_score: float, hyps, hists, extents, stats, probs, r
         if len(ids) == 0:
             continue
         # an object is often cut into two touching segments (a mug's inside and outside)
-        touching = segment_adjacency(s, cfg.touch_mm)[ids][:, ids].tocoo()
+        touching = graphs[other][ids][:, ids].tocoo()
         selections = [np.isin(np.arange(s.count), ids[[i]]) for i in range(len(ids))]
         selections += [np.isin(np.arange(s.count), ids[[i, j]]) for i, j in zip(touching.row, touching.col) if i < j]
         pixels = [(s.labels >= 0) & sel[np.maximum(s.labels, 0)] for sel in selections]
