@@ -15,7 +15,7 @@ SPLITS = (("s0", "seed 0"), ("s99", "seed 99"), ("n0", "seed 0, noisy"), ("n99",
 SETTINGS = (  # (run name, matching, verification)
     ("default", "**geometric (the default)**: FPFH both ways", "yes"),
     ("nocounterpart", "geometric, no counterpart search (`mask_refinement.counterpart_candidates=0`, the session-10 default)", "yes"),
-    ("noclass", "geometric, masks without class grounding (and counterparts (`prompt_class_weight=0`, the session-9 default)", "yes"),
+    ("noclass", "geometric, masks without class grounding or counterparts (`prompt_class_weight=0`, the session-9 default)", "yes"),
     ("pc4", "geometric, no class grounding, quick trials of the best 4 mask pairs, not 6 (`pose_check=4`)", "yes"),
     ("fullcheck", "geometric, the best 4 pairs, every trial registered in full (the session-8 default)", "yes"),
     ("noshape", "geometric, no shape words, fp32 text encoder (the session-7 default)", "yes"),
