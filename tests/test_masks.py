@@ -13,7 +13,7 @@ from oryon.data.scenes import SceneSpec, SynthConfig, build_room, render_scene, 
 from oryon.data.view import View
 from oryon.errors import OryonInputError
 from oryon.geometry import invert_T, look_at, make_K, make_T
-from oryon.mask_refine import MaskRefineConfig, refine_mask, refine_pair, rgbd_segments
+from oryon.mask_refine import MaskRefineConfig, refine_mask, refine_pair, refine_pair_hypotheses, rgbd_segments
 from oryon.metrics import (mask_iou, mask_outcome, mask_outcome_table, pair_mask_outcomes,
                            summarize_mask_outcomes)
 from oryon.pipeline import OryonPipeline
@@ -386,6 +386,15 @@ def test_pose_check_finds_the_counterpart_the_network_misses(catalog_models, sce
         chosen[count] = GivenProbabilities(probs, cfg)(*views, "object")
     plate, mug = query.masks_visib
     assert mask_iou(chosen[0].mask_q, plate) > 0.8
+    # the hypotheses: the ranked pairs, then at most 2 counterparts per view; no pair of masks is tried twice
+    smoothed, cfg = GivenProbabilities(probs, PipelineConfig()).smoothed_views(*views), MaskRefineConfig()
+    ranked = refine_pair_hypotheses(probs, smoothed, 0.5, cfg, top=4)
+    extended = refine_pair_hypotheses(probs, smoothed, 0.5, cfg, top=4, counterparts=True)
+    assert len(ranked) < len(extended) <= len(ranked) + 4
+    assert all(np.array_equal(x[1], y[1]) and np.array_equal(x[2], y[2]) for x, y in zip(ranked, extended))
+    pairs = {(a.tobytes(), q.tobytes()) for _, a, q in extended}
+    assert len(pairs) == len(extended)
+    assert any(mask_iou(q, mug) > 0.8 for _, _, q in extended[len(ranked):])
     best = chosen[2]
     assert mask_iou(best.mask_a, scene.masks_visib[0]) > 0.8 and mask_iou(best.mask_q, mug) > 0.8
     assert best.ok and best.confidence > chosen[0].confidence

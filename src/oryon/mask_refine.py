@@ -104,15 +104,16 @@ class MaskRefineConfig:
         lower the other hypotheses (each is over its view's best), so such a candidate, floored at
         probability 1e-3, wins only under a high prompt_class_weight (validation: not worth it).
     counterpart_candidates: (joint, with the pose check) for each view's hypothesis in the best pair,
-        this many object segments of the other view, the likest to it by colour histogram and size
-        whatever their probability, are paired with it as extra hypotheses after the `top` ranked ones:
-        where the network misses the object in one view but finds it in the other, the pose check can
-        still find its counterpart. 0: off.
+        this many object segments (or pairs of touching ones) of the other view, the likest to it by
+        colour histogram times extent ratio whatever their probability, are paired with it as extra
+        hypotheses after the ranked ones: where the network misses the object in one view but finds it
+        in the other, the pose check can still find its counterpart. 0: off.
     counterpart_weight: (joint) such a pair scores the best pair's score times this times the colour
-        likeness (Bhattacharyya coefficient, ^colour_weight) of the two masks.
+        likeness (Bhattacharyya coefficient, ^colour_weight) of the two; the prompt's cues are not read
+        again: the best pair's score carries them.
     pose_check, pose_check_weight, pose_check_accept: (joint, in `OryonPipeline`) the pipeline
         estimates the pose with the best distinct hypothesis pairs in turn, up to `pose_check` of them
-        or until one's pose confidence reaches `pose_check_accept`, and keeps the one whose pair score
+        (then the counterparts) or until one's pose confidence reaches `pose_check_accept`, and keeps the one whose pair score
         times confidence^pose_check_weight is highest: the wrong object in one view rarely registers
         onto the right one in the other. 1 = the best pair only, no extra registration.
     pose_check_screen: the pairs are compared by a quick registration (`oryon.registration.screening`),
@@ -327,10 +328,8 @@ def _segment_stats(prob: np.ndarray, segments: Segments, threshold: float, cfg: 
 def _with_border(keep: np.ndarray, raw: np.ndarray, segments: Segments, objects: np.ndarray,
                  cfg: MaskRefineConfig) -> np.ndarray:
     """The kept segments' pixels, plus the thresholded mask outside object segments near them."""
-    labels = segments.labels
-    seg = labels >= 0
-    kept = seg & keep[np.maximum(labels, 0)]
-    outside_objects = ~seg | ~objects[np.maximum(labels, 0)]
+    kept = selection_pixels(segments, keep)
+    outside_objects = ~selection_pixels(segments, objects)
     near = ndimage.binary_dilation(kept, iterations=cfg.border_px) if cfg.border_px > 0 else kept
     return kept | (raw & outside_objects & near)
 
@@ -377,6 +376,21 @@ def colour_histogram(rgb: np.ndarray) -> np.ndarray:
     bins = np.where(coloured, hsv[:, 0] * 12 // 256, 12 + np.minimum(hsv[:, 2] * 3 // 256, 2))
     h = np.bincount(bins, minlength=15).astype(np.float64)
     return h / max(h.sum(), 1.0)
+
+
+def bhattacharyya(hist_a: np.ndarray, hist_b: np.ndarray) -> np.ndarray:
+    """Bhattacharyya coefficient of (..., B) normalised histograms (broadcast) -> (...), 1 = the same."""
+    return np.sqrt(hist_a * hist_b).sum(-1)
+
+
+def extent_ratio(extent_a: np.ndarray, extent_b: np.ndarray) -> np.ndarray:
+    """Smaller over larger of two (broadcast) sizes, in (0, 1]."""
+    return np.minimum(extent_a, extent_b) / np.maximum(extent_a, extent_b)
+
+
+def selection_pixels(segments: Segments, selection: np.ndarray) -> np.ndarray:
+    """(h, w) bool pixels of the (n,) bool segment selection."""
+    return (segments.labels >= 0) & selection[np.maximum(segments.labels, 0)]
 
 
 def principal_extents(points: np.ndarray) -> np.ndarray:
@@ -512,11 +526,11 @@ def _relative_class_scores(class_scores, side: int, pixels: list[np.ndarray], sh
 
 def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, np.ndarray],
                  segments: tuple[Segments, Segments], threshold: float, cfg: MaskRefineConfig,
-                 prompt: str | None = None, top: int = 1,
-                 class_scores=None) -> list[tuple[float, np.ndarray, np.ndarray]]:
+                 prompt: str | None = None, top: int = 1, class_scores=None,
+                 counterparts: bool = False) -> list[tuple[float, np.ndarray, np.ndarray]]:
     """The `top` best (score, mask_a, mask_q) object hypotheses of both views at work resolution,
-    choosing the object jointly, best first; with cfg.counterpart_candidates and top > 1, the
-    best pair's `_counterparts` follow them.
+    choosing the object jointly, best first; with `counterparts` (for a pose check to judge), the
+    best pair's `_counterparts` follow them (cfg.counterpart_candidates per view).
 
     probs, rgbs: (h, w) probabilities and (h, w, 3) uint8 images of each view; segments: theirs.
     The hypotheses of a view are its `candidate_objects` and the objects `select_segments` would keep
@@ -551,7 +565,7 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     shape_word = prompt_shape_word(prompt) if prompt and cfg.prompt_shape_weight > 0 else None
     described = []
     for side, (prob, rgb, s, hs) in enumerate(zip(probs, rgbs, segments, hyps)):
-        pixels = [(s.labels >= 0) & keep[np.maximum(s.labels, 0)] for keep in hs]
+        pixels = [selection_pixels(s, keep) for keep in hs]
         points = [s.points[m] for m in pixels]
         mass = max(float(prob[prob >= cfg.joint_min_prob].sum()), 1e-6)
         named = None
@@ -568,64 +582,66 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
                           np.array([shape_word_fit(shape_word, x, s.up) for x in points]),
                           _relative_class_scores(class_scores, side, pixels, cfg.class_share)))
     (p_a, h_a, e_a, c_a, n_a, z_a, f_a, k_a), (p_q, h_q, e_q, c_q, n_q, z_q, f_q, k_q) = described
-    colour = np.sqrt(h_a[:, None] * h_q[None]).sum(-1)  # Bhattacharyya coefficient (ka, kq)
-    size = np.minimum(e_a[:, None], e_q[None]) / np.maximum(e_a[:, None], e_q[None])
+    colour, size = bhattacharyya(h_a[:, None], h_q[None]), extent_ratio(e_a[:, None], e_q[None])  # (ka, kq)
     score = (p_a[:, None] * p_q[None] * colour ** cfg.colour_weight * size ** cfg.size_weight
              * (c_a[:, None] * c_q[None]) ** cfg.cover_weight
              * (n_a[:, None] * n_q[None]) ** cfg.prompt_colour_weight
              * (z_a[:, None] * z_q[None]) ** cfg.prompt_size_weight
              * (f_a[:, None] * f_q[None]) ** cfg.prompt_shape_weight
              * (k_a[:, None] * k_q[None]) ** cfg.prompt_class_weight)
-    ranked, seen = [], set()
+    ranked, seen, best = [], set(), None
     for k in np.argsort(-score, axis=None, kind="stable"):
         ia, iq = np.unravel_index(k, score.shape)
         key = (hyps[0][ia].tobytes(), hyps[1][iq].tobytes())  # a segment cluster can also be a candidate
         if key in seen:
             continue
         seen.add(key)
+        best = best or (ia, iq)
         ranked.append((float(score.flat[k]), *(_with_border(h[i], prob > threshold, s, st[1], cfg)
                                                for st, h, i, prob, s in zip(stats, hyps, (ia, iq), probs, segments))))
         if len(ranked) == top:
             break
-    if cfg.counterpart_candidates > 0 and top > 1:  # only a pose check can tell a counterpart is right
-        best = np.unravel_index(np.argmax(score), score.shape)
+    if counterparts and cfg.counterpart_candidates > 0:
+        views = list(zip(segments, stats, rgbs, graphs, hyps, (h_a, h_q), (e_a, e_q)))
         known = {(a.tobytes(), q.tobytes()) for _, a, q in ranked}
-        ranked += [pair for pair in _counterparts(best, float(score.max()), hyps, (h_a, h_q), (e_a, e_q), stats,
-                                                  probs, rgbs, segments, graphs, threshold, cfg)
+        ranked += [pair for pair in _counterparts(best, ranked[0], views, cfg)
                    if (pair[1].tobytes(), pair[2].tobytes()) not in known]
     return ranked
 
 
-def _counterparts(best, best_score: float, hyps, hists, extents, stats, probs, rgbs, segments, graphs,
-                  threshold: float, cfg: MaskRefineConfig) -> list[tuple[float, np.ndarray, np.ndarray]]:
-    """(score, mask_a, mask_q) pairs of each hypothesis of the `best` pair (index per view) with the
-    cfg.counterpart_candidates object segments, or pairs of touching ones, of the other view likest to
-    it (colour histogram Bhattacharyya coefficient times the ratio of the largest 3D extents), outside
-    that view's best hypothesis and whatever their probability (see MaskRefineConfig.counterpart_candidates).
-    graphs: each view's `segment_adjacency`."""
+def _counterparts(best: tuple[int, int], best_pair: tuple[float, np.ndarray, np.ndarray], views,
+                  cfg: MaskRefineConfig) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """(score, mask_a, mask_q) pairs of each hypothesis of the best pair (`best`: its hypothesis index in
+    each view; `best_pair`: its ranked entry) with the cfg.counterpart_candidates object segments, or
+    pairs of touching ones, of the other view likest to it (colour histogram Bhattacharyya coefficient
+    times the ratio of the largest 3D extents), outside that view's best hypothesis and whatever their
+    probability (see MaskRefineConfig.counterpart_candidates). A counterpart's mask is its segments'
+    pixels only: the network saw nothing there to border it with. So a counterpart can be a ranked pair's
+    segments again, tried once more without that border and at the counterpart score (validation:
+    skipping those, or raising the ranked pair's score instead, scored lower).
+
+    views: per view (segments, segment stats, image, `segment_adjacency`, hypotheses, their colour
+    histograms, their largest extents), as `select_joint` has them.
+    """
     out = []
     for side in (0, 1):
         other = 1 - side
-        s, (_, objects, _) = segments[other], stats[other]
-        taken = hyps[other][best[other]]
-        ids = np.flatnonzero(objects & ~taken)
+        s, (_, objects, _), rgb, graph, hyps = views[other][:5]
+        seed_hist, seed_extent = (x[best[side]] for x in views[side][5:])
+        ids = np.flatnonzero(objects & ~hyps[best[other]])
         if len(ids) == 0:
             continue
         # an object is often cut into two touching segments (a mug's inside and outside)
-        touching = graphs[other][ids][:, ids].tocoo()
-        selections = [np.isin(np.arange(s.count), ids[[i]]) for i in range(len(ids))]
-        selections += [np.isin(np.arange(s.count), ids[[i, j]]) for i, j in zip(touching.row, touching.col) if i < j]
-        pixels = [(s.labels >= 0) & sel[np.maximum(s.labels, 0)] for sel in selections]
-        hist = np.array([colour_histogram(rgbs[other][m]) for m in pixels])
+        touching = graph[ids][:, ids].tocoo()
+        groups = [[i] for i in ids] + [[ids[i], ids[j]] for i, j in zip(touching.row, touching.col) if i < j]
+        selections = [np.isin(np.arange(s.count), g) for g in groups]
+        pixels = [selection_pixels(s, sel) for sel in selections]
+        colour = bhattacharyya(np.array([colour_histogram(rgb[m]) for m in pixels]).reshape(-1, len(seed_hist)),
+                               seed_hist)
         extent = np.array([max(principal_extents(s.points[m])[0], 1e-3) for m in pixels])
-        colour = np.sqrt(hist * hists[side][best[side]]).sum(-1)
-        e = extents[side][best[side]]
-        likeness = colour * np.minimum(extent, e) / np.maximum(extent, e)
-        seed_mask = _with_border(hyps[side][best[side]], probs[side] > threshold, segments[side], stats[side][1], cfg)
-        for j in np.argsort(-likeness, kind="stable")[: cfg.counterpart_candidates]:
-            mask = _with_border(selections[j], np.zeros_like(probs[other], bool), s, objects, cfg)
-            pair_score = float(best_score * cfg.counterpart_weight * colour[j] ** cfg.colour_weight)
-            out.append((pair_score, seed_mask, mask) if side == 0 else (pair_score, mask, seed_mask))
+        for j in np.argsort(-colour * extent_ratio(extent, seed_extent), kind="stable")[: cfg.counterpart_candidates]:
+            pair_score = best_pair[0] * cfg.counterpart_weight * float(colour[j]) ** cfg.colour_weight
+            out.append((pair_score, best_pair[1], pixels[j]) if side == 0 else (pair_score, pixels[j], best_pair[2]))
     return out
 
 
@@ -652,9 +668,11 @@ def _full_size(mask: np.ndarray, view: View) -> np.ndarray:
 
 def refine_pair_hypotheses(probs: tuple[np.ndarray, np.ndarray], views: tuple[View, View], threshold: float,
                            cfg: MaskRefineConfig | None = None, prompt: str | None = None,
-                           top: int = 1, class_scores=None) -> list[tuple[float, np.ndarray, np.ndarray]]:
-    """The `top` best jointly refined (score, (H, W) bool anchor mask, query mask), best first
-    (`mask_refine=joint`, see the module doc and `select_joint`).
+                           top: int = 1, class_scores=None,
+                           counterparts: bool = False) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """The `top` best jointly refined (score, (H, W) bool anchor mask, query mask), best first, then
+    with `counterparts` the best pair's counterparts (`mask_refine=joint`, see the module doc and
+    `select_joint`).
 
     probs: (h, w) object probabilities of each view at any resolution covering the whole image.
     prompt: the text prompt, whose colour words count with cfg.prompt_colour_weight.
@@ -664,7 +682,7 @@ def refine_pair_hypotheses(probs: tuple[np.ndarray, np.ndarray], views: tuple[Vi
     work = [work_resolution(p, v, cfg) for p, v in zip(probs, views)]
     segments = tuple(rgbd_segments(depth, K, cfg) for depth, K, _, _ in work)
     ranked = select_joint((work[0][3], work[1][3]), (work[0][2], work[1][2]), segments, threshold, cfg, prompt, top,
-                          class_scores)
+                          class_scores, counterparts)
     return [(score, _full_size(a, views[0]), _full_size(q, views[1])) for score, a, q in ranked]
 
 

@@ -243,16 +243,18 @@ class OryonPipeline:
         return self.pair_mask_hypotheses(prob_a, prob_q, anchor, query, prompt)[0][1:]
 
     def pair_mask_hypotheses(self, prob_a: np.ndarray, prob_q: np.ndarray, anchor: View, query: View,
-                             prompt: str | None = None, top: int = 1) -> list[tuple[float, np.ndarray, np.ndarray]]:
-        """Up to `top` (score, mask_a, mask_q) object hypotheses of both views, best first: the
-        jointly refined ones for cfg.mask_refine=joint, else the one pair of `image_mask` (score 1)."""
+                             prompt: str | None = None, top: int = 1,
+                             counterparts: bool = False) -> list[tuple[float, np.ndarray, np.ndarray]]:
+        """Up to `top` (score, mask_a, mask_q) object hypotheses of both views, best first, then with
+        `counterparts` those of `oryon.mask_refine._counterparts` (for the pose check): the jointly
+        refined ones for cfg.mask_refine=joint, else the one pair of `image_mask` (score 1)."""
         if self.cfg.mask_refine == "joint":
             class_scores = None
             if prompt and self.cfg.mask_refinement.prompt_class_weight > 0:
                 grounding, views = self.class_grounding(), (anchor, query)
                 class_scores = lambda side, masks: grounding(views[side].rgb, masks, prompt)  # noqa: E731
             return refine_pair_hypotheses((prob_a, prob_q), (anchor, query), self.cfg.mask_threshold,
-                                          self.cfg.mask_refinement, prompt, top, class_scores)
+                                          self.cfg.mask_refinement, prompt, top, class_scores, counterparts)
         return [(1.0, self.image_mask(prob_a, anchor), self.image_mask(prob_q, query))]
 
     def image_mask(self, prob: np.ndarray, view: View) -> np.ndarray:
@@ -287,14 +289,14 @@ class OryonPipeline:
             return self._pose_from_masks(anchor, query, *(np.asarray(m, bool) for m in masks), net, timings,
                                          predicted=False)
         t0 = time.perf_counter()
+        check = self.cfg.mask_refinement
         hypotheses = self.pair_mask_hypotheses(net["prob_a"], net["prob_q"], anchor, query, prompt,
-                                               self.cfg.mask_refinement.pose_check)
+                                               check.pose_check, counterparts=check.pose_check > 1)
         if self.cfg.mask_refine != "none":
             timings["mask_refine"] = time.perf_counter() - t0
         if len(hypotheses) == 1:
             return self._pose_from_masks(anchor, query, *hypotheses[0][1:], net, timings)
         # the object is the hypothesis pair whose masks also agree on a pose (see MaskRefineConfig.pose_check)
-        check = self.cfg.mask_refinement
         trial = screening(self.cfg.registration) if check.pose_check_screen else self.cfg.registration
         results = []
         for _, mask_a, mask_q in hypotheses:
