@@ -113,9 +113,9 @@ class MaskRefineConfig:
         again: the best pair's score carries them.
     pose_check, pose_check_weight, pose_check_accept: (joint, in `OryonPipeline`) the pipeline
         estimates the pose with the best distinct hypothesis pairs in turn, up to `pose_check` of them
-        (then the counterparts) or until one's pose confidence reaches `pose_check_accept`, and keeps the one whose pair score
-        times confidence^pose_check_weight is highest: the wrong object in one view rarely registers
-        onto the right one in the other. 1 = the best pair only, no extra registration.
+        (then the counterparts) or until one's pose confidence reaches `pose_check_accept`, and keeps
+        the one whose pair score times confidence^pose_check_weight is highest: the wrong object in one
+        view rarely registers onto the right one in the other. 1 = the best pair only, no extra registration.
     pose_check_screen: the pairs are compared by a quick registration (`oryon.registration.screening`),
         whose confidence then meets pose_check_accept and pose_check_weight (both chosen on full ones
         and kept: the same validation AR), and only the chosen pair is registered in full (should that
@@ -626,8 +626,9 @@ def _counterparts(best: tuple[int, int], best_pair: tuple[float, np.ndarray, np.
     out = []
     for side in (0, 1):
         other = 1 - side
-        s, (_, objects, _), rgb, graph, hyps = views[other][:5]
-        seed_hist, seed_extent = (x[best[side]] for x in views[side][5:])
+        s, (_, objects, _), rgb, graph, hyps, _, _ = views[other]
+        *_, hists, extents = views[side]
+        seed_hist, seed_extent = hists[best[side]], extents[best[side]]
         ids = np.flatnonzero(objects & ~hyps[best[other]])
         if len(ids) == 0:
             continue
@@ -636,8 +637,7 @@ def _counterparts(best: tuple[int, int], best_pair: tuple[float, np.ndarray, np.
         groups = [[i] for i in ids] + [[ids[i], ids[j]] for i, j in zip(touching.row, touching.col) if i < j]
         selections = [np.isin(np.arange(s.count), g) for g in groups]
         pixels = [selection_pixels(s, sel) for sel in selections]
-        colour = bhattacharyya(np.array([colour_histogram(rgb[m]) for m in pixels]).reshape(-1, len(seed_hist)),
-                               seed_hist)
+        colour = bhattacharyya(np.array([colour_histogram(rgb[m]) for m in pixels]), seed_hist)
         extent = np.array([max(principal_extents(s.points[m])[0], 1e-3) for m in pixels])
         for j in np.argsort(-colour * extent_ratio(extent, seed_extent), kind="stable")[: cfg.counterpart_candidates]:
             pair_score = best_pair[0] * cfg.counterpart_weight * float(colour[j]) ** cfg.colour_weight
