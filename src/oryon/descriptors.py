@@ -122,16 +122,28 @@ def object_cloud(points: np.ndarray, K: np.ndarray, voxel: float, cfg: Geometric
 
 
 def object_clouds(depth_a: np.ndarray, K_a: np.ndarray, mask_a: np.ndarray, depth_q: np.ndarray,
-                  K_q: np.ndarray, mask_q: np.ndarray, cfg: GeometricConfig) -> tuple[ObjectCloud, ObjectCloud]:
+                  K_q: np.ndarray, mask_q: np.ndarray, cfg: GeometricConfig,
+                  cache: dict | None = None) -> tuple[ObjectCloud, ObjectCloud]:
     """The masked, downsampled object clouds of both views, on one voxel size (see `voxel_size`).
 
     depth_*: (H, W) mm, 0 = missing; K_*: (3, 3); mask_*: (H, W) bool object masks.
+    cache: a dict shared by calls on the same two views and settings (the pose check tries mask pairs
+        that share one view's mask): each view's cloud is then made once per mask and voxel size.
     """
     full_a, full_q = backproject(depth_a, K_a, mask_a)[0], backproject(depth_q, K_q, mask_q)[0]
     voxel = voxel_size(full_a, full_q, cfg)
     if voxel <= 0:
         return ObjectCloud.empty(), ObjectCloud.empty()
-    return object_cloud(full_a, K_a, voxel, cfg), object_cloud(full_q, K_q, voxel, cfg)
+
+    def cloud(side: int, points: np.ndarray, K: np.ndarray, mask: np.ndarray) -> ObjectCloud:
+        if cache is None:
+            return object_cloud(points, K, voxel, cfg)
+        key = (side, voxel, mask.shape, np.packbits(mask).tobytes())
+        if key not in cache:
+            cache[key] = object_cloud(points, K, voxel, cfg)
+        return cache[key]
+
+    return cloud(0, full_a, K_a, mask_a), cloud(1, full_q, K_q, mask_q)
 
 
 def sample_grid(features: np.ndarray, uv: np.ndarray, image_hw: tuple[int, int]) -> np.ndarray:

@@ -298,10 +298,10 @@ class OryonPipeline:
             return self._pose_from_masks(anchor, query, *hypotheses[0][1:], net, timings)
         # the object is the hypothesis pair whose masks also agree on a pose (see MaskRefineConfig.pose_check)
         trial = screening(self.cfg.registration) if check.pose_check_screen else self.cfg.registration
-        results = []
+        results, clouds = [], {}  # hypotheses share masks: each view's cloud is made once per mask
         for _, mask_a, mask_q in hypotheses:
             results.append(self._pose_from_masks(anchor, query, mask_a, mask_q, net, dict(timings),
-                                                 registration=trial))
+                                                 registration=trial, clouds=clouds))
             if results[-1].confidence >= check.pose_check_accept:  # agreed on a pose: the others are not tried
                 break
         ranked = np.argsort([-score * max(r.confidence, 1e-3) ** check.pose_check_weight
@@ -323,9 +323,10 @@ class OryonPipeline:
 
     def _pose_from_masks(self, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
                          net: dict | None, timings: dict, predicted: bool = True,
-                         registration: RegistrationConfig | None = None) -> PoseResult:
+                         registration: RegistrationConfig | None = None, clouds: dict | None = None) -> PoseResult:
         """Match inside the (H, W) bool masks (`predicted` by the network, or given) and register (under
-        `registration`, default the pipeline's)."""
+        `registration`, default the pipeline's); `clouds`: a cache of object clouds for these views
+        (`oryon.descriptors.object_clouds`)."""
         descriptor = self.cfg.matching.descriptor
         if predicted and self.cfg.mask_refine == "none":  # the network's own cells, not a resized mask
             cell_a, cell_q = net["prob_a"] > self.cfg.mask_threshold, net["prob_q"] > self.cfg.mask_threshold
@@ -342,17 +343,18 @@ class OryonPipeline:
             matches = match_features(net["feats_a"], net["feats_q"], cell_a, cell_q, anchor.size, query.size,
                                      self.cfg.matching)
         else:
-            matches = self._match_shape(anchor, query, mask_a, mask_q, net)
+            matches = self._match_shape(anchor, query, mask_a, mask_q, net, clouds)
         timings["matching"] = time.perf_counter() - t0
         return solve_pose(matches, anchor, query, mask_a, mask_q, self.cfg, timings, registration)
 
     def _match_shape(self, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
-                     net: dict | None) -> Matches:
+                     net: dict | None, clouds: dict | None = None) -> Matches:
         """Matches between the masked object clouds by geometric or fused point descriptors."""
         from oryon.descriptors import object_clouds, point_descriptors
 
         mc = self.cfg.matching
-        cloud_a, cloud_q = object_clouds(anchor.depth, anchor.K, mask_a, query.depth, query.K, mask_q, mc.geometric)
+        cloud_a, cloud_q = object_clouds(anchor.depth, anchor.K, mask_a, query.depth, query.K, mask_q,
+                                         mc.geometric, clouds)
         desc = [point_descriptors(cloud, mc.descriptor, mc.geometric.visual_weight,
                                   None if net is None else net[feats], view.size)
                 for cloud, view, feats in ((cloud_a, anchor, "feats_a"), (cloud_q, query, "feats_q"))]
