@@ -86,6 +86,37 @@ def test_segments_split_touching_objects_from_each_other_and_the_table(scene):
         assert (in_main & ~visib).sum() < 0.05 * in_main.sum()
 
 
+def _ball_on_a_table(radius: float, size=(240, 320)):
+    """Depth (H, W) mm, K and the ball's pixels of a camera level with a table (300 mm below it) on which
+    a ball of `radius` mm lies 1 m away, a wall 2.5 m away: ray-cast, no rendering."""
+    H, W = size
+    K = make_K(300.0, 300.0, (W - 1) / 2, (H - 1) / 2)
+    u, v = np.meshgrid(np.arange(W), np.arange(H))
+    rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones((H, W))], -1)  # z = 1
+    down = rays[..., 1] > 1e-9
+    depth = np.where(down, np.minimum(2500.0, 300.0 / np.where(down, rays[..., 1], 1.0)), 2500.0)
+    centre = np.array([0.0, 300.0 - radius, 1000.0])
+    b, rr = rays @ centre, np.sum(rays**2, -1)
+    disc = b**2 - rr * (centre @ centre - radius**2)
+    t = (b - np.sqrt(np.maximum(disc, 0.0))) / rr
+    ball = (disc > 0) & (t > 0) & (t < depth)
+    return np.where(ball, t, depth).astype(np.float32), K, ball
+
+
+def test_a_large_object_is_no_scene_structure_but_a_wall_is():
+    # a ball 480 mm across (as large as the largest catalog objects): its visible half spans a 3D box of
+    # about 660 mm diagonal, which the session-11 bound (600 mm) took for a wall
+    depth, K, ball = _ball_on_a_table(240.0)
+    seg = rgbd_segments(depth, K, MaskRefineConfig())
+    labels = seg.labels[ball]
+    main = np.bincount(labels[labels >= 0]).argmax()
+    points = seg.points[seg.labels == main]
+    assert (labels == main).mean() > 0.95 and np.linalg.norm(np.ptp(points, axis=0)) > 600
+    assert not seg.structure[main]
+    rest = ~ball & ~seg.plane & (seg.labels >= 0)  # the wall (or the table, if RANSAC took the wall)
+    assert rest.sum() > 0.2 * rest.size and seg.structure[np.bincount(seg.labels[rest]).argmax()]
+
+
 @pytest.mark.parametrize("target", [1, 2])  # the wine bottle between mug and box, the box beside it
 def test_refinement_recovers_the_whole_object_from_a_partial_blob(scene, target):
     visib = scene.masks_visib[target]

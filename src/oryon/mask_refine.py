@@ -63,8 +63,11 @@ class MaskRefineConfig:
         whole object, but a blob spilling onto a large neighbour does not take it.
     min_segment_px: segments smaller than this (px at work resolution) are too small to judge: they are
         treated like the plane (the network's mask decides there, near kept segments).
-    max_segment_mm: a segment whose 3D bounding box diagonal exceeds this is scene structure (floor,
-        wall), not an object: only the network's own mask is kept there.
+    max_segment_mm: a segment whose 3D bounding box diagonal (camera axes) exceeds this is scene
+        structure (floor, wall), not an object: only the network's own mask is kept there. That box
+        overstates an object's size (the visible half of a ball 480 mm across spans about 660 mm), so
+        the bound sits above the largest objects' diameter (500 mm); 700 was chosen on validation
+        against 600 and 850.
     border_px: pixels outside every object segment (plane, missing depth, structure, tiny segments) keep
         the network's mask within this distance (px at work resolution) of the kept segments, e.g. an object's base.
     seed: RANSAC sampling seed (the refinement is deterministic).
@@ -135,7 +138,7 @@ class MaskRefineConfig:
     keep_threshold: float = setting(0.5, ge=0.0, le=1.0)
     holder_threshold: float = setting(0.35, ge=0.0, le=1.0)
     min_segment_px: int = setting(60, ge=0)
-    max_segment_mm: float = setting(600.0, gt=0.0)
+    max_segment_mm: float = setting(700.0, gt=0.0)
     border_px: int = setting(4, ge=0)
     seed: int = setting(0, ge=0)
     joint_candidates: int = setting(6, ge=1)
