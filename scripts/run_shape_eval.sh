@@ -10,7 +10,8 @@ cd "$(dirname "$0")/.."
 R=${RUNS:-runs/shape}; W=${WORKERS:-2}
 O=.venv/bin/oryon
 NOV="--set pipeline.registration.verify=false"
-NOCP="--set pipeline.mask_refinement.counterpart_candidates=0"
+S11="--set pipeline.mask_refinement.max_segment_mm=600"  # the session-11 bound on an object segment's size
+NOCP="--set pipeline.mask_refinement.counterpart_candidates=0 $S11"
 NOCLASS="--set pipeline.mask_refinement.prompt_class_weight=0 $NOCP"
 NOSHAPE="--set pipeline.mask_refinement.prompt_shape_weight=0 --set pipeline.encoder_dtype=fp32 $NOCLASS"
 PAPER="--set pipeline.matching.descriptor=visual $NOV --set pipeline.registration.icp=false --set pipeline.registration.solver=spectral --set pipeline.depth_smoothing_mm=0 --set pipeline.mask_refinement.pose_check=1"
@@ -58,6 +59,12 @@ for s in 0 99; do  # the session-7 default: no shape words in joint refinement, 
   ev s$s-noshape-pred bench$s --prior predicted $NOSHAPE
   # shellcheck disable=SC2086
   ev n$s-noshape-pred bench$s-noisy --prior predicted $NOSHAPE
+done
+for s in 0 99; do  # the session-11 default: segments above a 600 mm box diagonal are scene structure
+  # shellcheck disable=SC2086
+  ev s$s-seg600-pred bench$s --prior predicted $S11
+  # shellcheck disable=SC2086
+  ev n$s-seg600-pred bench$s-noisy --prior predicted $S11
 done
 for s in 0 99; do  # the session-10 default: no counterpart search in the pose check
   ev s$s-nocounterpart-pred bench$s --prior predicted $NOCP
