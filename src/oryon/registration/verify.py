@@ -74,24 +74,27 @@ def one_way_consistency(Ts: np.ndarray, src: DepthEvidence, dst: DepthEvidence, 
     S, n = len(Ts), len(src.points)
     if n == 0:
         return np.zeros(S), np.zeros(S)
-    moved = transform_points(Ts, src.points)
+    moved = transform_points(Ts, src.points)  # (S, n, 3)
     H, W = dst.depth.shape
-    pose, point = np.nonzero(moved[..., 2] > 1e-6)  # in front of the camera
-    uv = np.rint(project(moved[pose, point], dst.K)).astype(np.int64)
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
-    pose, point, uv = pose[inside], point[inside], uv[inside]
-    observed = dst.depth[uv[:, 1], uv[:, 0]].astype(np.float64)
-    z = moved[pose, point, 2]
+    z = moved[..., 2]
+    uvw = moved @ dst.K.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u, v = np.rint(uvw[..., 0] / uvw[..., 2]), np.rint(uvw[..., 1] / uvw[..., 2])
+    # in front of the camera and inside the image; a flat pixel index reads depth and mask in one gather
+    valid = (z > 1e-6) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    pixel = np.where(valid, v * W + u, 0).astype(np.int64)
+    observed = np.where(valid, dst.depth.ravel()[pixel], 0).astype(np.float64)
     seen = observed > 0
-    on_surface = seen & (np.abs(z - observed) < tolerance) & dst.mask[uv[:, 1], uv[:, 0]]
+    on_surface = seen & (np.abs(z - observed) < tolerance) & dst.mask.ravel()[pixel]
     in_free_space = seen & (z < observed - tolerance)
-    on = np.bincount(pose[on_surface], minlength=S).astype(np.float64)
+    on = on_surface.sum(1).astype(np.float64)
     if colour_weight > 0 and src.point_colours is not None and dst.colours is not None:
-        hit = uv[on_surface]
-        d2 = np.sum((src.point_colours[point[on_surface]] - dst.colours[hit[:, 1], hit[:, 0]]) ** 2, axis=1)
-        agreement = np.bincount(pose[on_surface], weights=np.exp(-d2 / (2 * colour_sigma**2)), minlength=S)
+        pose, point = np.nonzero(on_surface)
+        hit = pixel[pose, point]
+        d2 = np.sum((src.point_colours[point] - dst.colours[hit // W, hit % W]) ** 2, axis=1)
+        agreement = np.bincount(pose, weights=np.exp(-d2 / (2 * colour_sigma**2)), minlength=S)
         on = (1 - colour_weight) * on + colour_weight * agreement
-    return on / n, np.bincount(pose[in_free_space], minlength=S) / n
+    return on / n, in_free_space.sum(1) / n
 
 
 def consistency_scores(Ts: np.ndarray, anchor: DepthEvidence, query: DepthEvidence, tolerance: float,
