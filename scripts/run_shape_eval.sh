@@ -10,7 +10,8 @@ cd "$(dirname "$0")/.."
 R=${RUNS:-runs/shape}; W=${WORKERS:-2}
 O=.venv/bin/oryon
 NOV="--set pipeline.registration.verify=false"
-S11="--set pipeline.mask_refinement.max_segment_mm=600"  # the session-11 bound on an object segment's size
+S12="--set pipeline.mask_refinement.normal_step_px=2 --set pipeline.mask_refinement.bridge_px=1"  # session-12 segments
+S11="--set pipeline.mask_refinement.max_segment_mm=600 $S12"  # the session-11 bound on an object segment's size
 NOCP="--set pipeline.mask_refinement.counterpart_candidates=0 $S11"
 NOCLASS="--set pipeline.mask_refinement.prompt_class_weight=0 $NOCP"
 NOSHAPE="--set pipeline.mask_refinement.prompt_shape_weight=0 --set pipeline.encoder_dtype=fp32 $NOCLASS"
@@ -59,6 +60,12 @@ for s in 0 99; do  # the session-7 default: no shape words in joint refinement, 
   ev s$s-noshape-pred bench$s --prior predicted $NOSHAPE
   # shellcheck disable=SC2086
   ev n$s-noshape-pred bench$s-noisy --prior predicted $NOSHAPE
+done
+for s in 0 99; do  # the session-12 default: 2 px normals, segments grown 1 px away from every break
+  # shellcheck disable=SC2086
+  ev s$s-seg2px-pred bench$s --prior predicted $S12
+  # shellcheck disable=SC2086
+  ev n$s-seg2px-pred bench$s-noisy --prior predicted $S12
 done
 for s in 0 99; do  # the session-11 default: segments above a 600 mm box diagonal are scene structure
   # shellcheck disable=SC2086

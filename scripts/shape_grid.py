@@ -14,6 +14,7 @@ from pathlib import Path
 SPLITS = (("s0", "seed 0"), ("s99", "seed 99"), ("n0", "seed 0, noisy"), ("n99", "seed 99, noisy"))
 SETTINGS = (  # (run name, matching, verification)
     ("default", "**geometric (the default)**: FPFH both ways", "yes"),
+    ("seg2px", "geometric, segments from 2 px normals grown 1 px away from every break (`mask_refinement.normal_step_px=2 bridge_px=1`, the session-12 default)", "yes"),
     ("seg600", "geometric, segments above a 600 mm box diagonal taken for scene structure (`mask_refinement.max_segment_mm=600`, the session-11 default)", "yes"),
     ("nocounterpart", "geometric, no counterpart search (`mask_refinement.counterpart_candidates=0`, the session-10 default)", "yes"),
     ("noclass", "geometric, masks without class grounding or counterparts (`prompt_class_weight=0`, the session-9 default)", "yes"),

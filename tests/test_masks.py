@@ -357,10 +357,17 @@ def _pose_check_case(catalog_models, scene, check: int):
     return GivenProbabilities(probs, cfg), (_view(scene), _view(query)), query
 
 
-def test_pose_check_picks_the_hypotheses_that_agree_on_a_pose(catalog_models, scene):
+def test_pose_check_picks_the_hypotheses_that_agree_on_a_pose(catalog_models, scene, monkeypatch):
     # registration cannot put the mug onto the box, so the pose check takes the query's mug and its pose
+    import itertools
+    from types import SimpleNamespace
+
+    import oryon.pipeline as pipeline_module
     from oryon.metrics.pose import adds, query_pose_from_relative
 
+    # a clock that ticks once per reading: a stage's time counts its timed steps, whatever the machine's load
+    ticks = itertools.count()
+    monkeypatch.setattr(pipeline_module, "time", SimpleNamespace(perf_counter=lambda: float(next(ticks))))
     chosen = {}
     for check in (1, 4):
         pipe, views, query = _pose_check_case(catalog_models, scene, check)
@@ -403,12 +410,14 @@ def test_pose_check_trials_are_quick_and_a_failed_full_registration_falls_back(c
     assert not (np.array_equal(fallback.mask_a, first_choice.mask_a) and np.array_equal(fallback.mask_q, first_choice.mask_q))
 
 
-def test_pose_check_finds_the_counterpart_the_network_misses(catalog_models, scene):
+def test_pose_check_finds_the_counterpart_the_network_misses(catalog_models):
     # the network finds the mug in the anchor but gives the query's mug no probability (a miss on the
     # plate beside it): the mug's counterparts in the query join the pose check, and the one that
-    # agrees on a pose is the query's mug
+    # agrees on a pose is the query's mug (the anchor holds no other white object that a counterpart of
+    # the plate could be)
+    scene = _touching_scene(catalog_models, [1, 3], elevation_deg=35.0, azimuth_deg=-90.0)
     query = _touching_scene(catalog_models, [2, 1], elevation_deg=45.0, azimuth_deg=60.0, seed=2)
-    probs = (_blob_on(scene.masks_visib, [0.8, 0.02, 0.02]), _blob_on(query.masks_visib, [0.5, 0.0]))
+    probs = (_blob_on(scene.masks_visib, [0.8, 0.02]), _blob_on(query.masks_visib, [0.5, 0.0]))
     views = (_view(scene), _view(query))
     chosen = {}
     for count in (0, 2):

@@ -56,7 +56,10 @@ class MaskRefineConfig:
     concave_deg: neighbours on a concave crease whose normals differ by more than this are cut apart.
     normal_step_px: normals from depth differences over this many pixels (at work resolution).
     bridge_px: segments are grown from the pixels further than this from every break (px at work
-        resolution), so that bridges up to about twice as wide do not join two objects.
+        resolution), so that bridges up to about twice as wide do not join two objects. 1 px normals
+        and no bridge margin (chosen on validation against 2 / 1, 1 / 1 and 2 / 0) cut segments along
+        the object's true outline: at 320 px a margin of 1 px is 2 px of the full image on every
+        side of every break, which thin and small objects cannot spare.
     keep_threshold: segments whose mean probability reaches this are kept.
     holder_threshold: the segment holding most of the network's mask is kept when its mean probability
         reaches this (or when no segment reaches keep_threshold), so that a partial blob grows to its
@@ -133,8 +136,8 @@ class MaskRefineConfig:
     min_plane_fraction: float = setting(0.1, ge=0.0, le=1.0)
     depth_jump: float = setting(0.03, gt=0.0)
     concave_deg: float = setting(45.0, gt=0.0, le=180.0)
-    normal_step_px: int = setting(2, ge=1)
-    bridge_px: int = setting(1, ge=0)
+    normal_step_px: int = setting(1, ge=1)
+    bridge_px: int = setting(0, ge=0)
     keep_threshold: float = setting(0.5, ge=0.0, le=1.0)
     holder_threshold: float = setting(0.35, ge=0.0, le=1.0)
     min_segment_px: int = setting(60, ge=0)
