@@ -1,5 +1,5 @@
-"""Depth-aware mask refinement (`mask_refine=depth`, the default; `--set mask_refine=none` turns it
-off): snap a predicted object probability map to the RGB-D segments of the view.
+"""Depth-aware mask refinement (`mask_refine=depth`, and `joint` below, the default; `--set
+mask_refine=none` turns it off): snap a predicted object probability map to the RGB-D segments of the view.
 
 The network's mask often covers only part of an unseen object, or spills onto a neighbour. Depth
 knows where objects end: a view is split into segments (the supporting plane found by RANSAC on the
