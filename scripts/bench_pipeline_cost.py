@@ -4,7 +4,10 @@ The pipelines run on the same pairs, interleaved pair by pair in one process, so
 all alike. `--prior predicted` (default) uses the network's masks, as a user's `oryon estimate` would,
 and adds rows: "paper matching, default masks" (the paper's matching and registration on the default's
 refined masks, the best pair only) and "default, best mask pair only" (the default matcher on those same
-masks, no pose check) compare the matchers on the same masks, without the pose check; "paper
+masks, no pose check) compare the matchers on the same masks, without the pose check; "default
+matching, the network's masks" is the default's matching and registration on the network's own masks
+(`mask_refine=none`: no refinement, no pose check), the pipeline as it stood before mask refinement with
+only its matcher changed (issue 8's time bound); "paper
 setting, fp32" is the paper's setting with both encoders in fp32, as every pipeline ran before session 8
 (`encoder_dtype=auto` now runs lite's text encoder in bf16 where the CPU does so natively). `--prior
 oracle` gives the GT masks, as the oracle rows of an evaluation do (the default then needs no network).
@@ -45,6 +48,7 @@ def main() -> None:
     if a.prior == "predicted":
         pipes["paper matching, default masks"] = OryonPipeline.from_pretrained("lite", overrides=PAPER_MATCHING)
         pipes["paper setting, fp32"] = OryonPipeline.from_pretrained("lite", overrides=PAPER + ["encoder_dtype=fp32"])
+        pipes["default matching, the network's masks"] = OryonPipeline.from_pretrained("lite", overrides=["mask_refine=none"])
         pipes["default, best mask pair only"] = OryonPipeline.from_pretrained(
             "lite", overrides=["mask_refinement.pose_check=1"])
 
@@ -68,12 +72,14 @@ def main() -> None:
                 stages[name].setdefault(k, []).append(v)
     for name in pipes:
         per_stage = ", ".join(f"{k} {np.sum(v) / len(pairs):.3f}" for k, v in stages[name].items())
-        print(f"{name:30s} {np.mean(totals[name]):.3f} s/pair ({per_stage})")
+        print(f"{name:38s} {np.mean(totals[name]):.3f} s/pair ({per_stage})")
     for base in pipes:
         if base != "default":
             print(f"ratio default / {base}: {np.mean(totals['default']) / np.mean(totals[base]):.2f}")
-    if a.prior == "predicted":  # the two matchers on the same masks: per pair, and their own stages
-        ours, paper = "default, best mask pair only", "paper matching, default masks"
+    if a.prior == "predicted":
+        net, fp32 = "default matching, the network's masks", "paper setting, fp32"  # issue 8's time bound
+        print(f"{net} / {fp32}: {np.mean(totals[net]) / np.mean(totals[fp32]):.2f}")
+        ours, paper = "default, best mask pair only", "paper matching, default masks"  # the same masks
         own = {name: sum(np.sum(stages[name].get(k, [])) for k in ("matching", "registration")) / len(pairs)
                for name in (ours, paper)}
         print(f"the matchers on the same masks ({ours} / {paper}): {np.mean(totals[ours]) / np.mean(totals[paper]):.2f}"

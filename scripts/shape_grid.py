@@ -25,6 +25,8 @@ SETTINGS = (  # (run name, matching, verification)
     ("nosmooth", "geometric, raw depth (`depth_smoothing_mm=0`)", "yes"),
     ("nocolour", "geometric, verification by depth only (`verify_colour_weight=0`)", "depth only"),
     ("nopc", "geometric, no pose check of the mask hypotheses (`mask_refinement.pose_check=1`)", "yes"),
+    ("depth", "geometric, each view's mask refined on its own, no pose check (`mask_refine=depth`, the fast setting)", "yes"),
+    ("netmask", "geometric, the network's own masks: no refinement, no pose check (`mask_refine=none`)", "yes"),
     ("geo-noverify", "geometric", "no"),
     ("fused-verify", "fused (network features + FPFH, w = 0.5)", "yes"),
     ("fused-noverify", "fused", "no"),

@@ -25,6 +25,7 @@ pipeline's pose check to judge.
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -686,7 +687,8 @@ def refine_pair_hypotheses(probs: tuple[np.ndarray, np.ndarray], views: tuple[Vi
     """
     cfg = cfg or MaskRefineConfig()
     work = [work_resolution(p, v, cfg) for p, v in zip(probs, views)]
-    segments = tuple(rgbd_segments(depth, K, cfg) for depth, K, _, _ in work)
+    with ThreadPoolExecutor(2) as pool:  # the views are independent, and numpy and scipy release the GIL
+        segments = tuple(pool.map(lambda w: rgbd_segments(w[0], w[1], cfg), work))
     ranked = select_joint((work[0][3], work[1][3]), (work[0][2], work[1][2]), segments, threshold, cfg, prompt, top,
                           class_scores, counterparts)
     return [(score, _full_size(a, views[0]), _full_size(q, views[1])) for score, a, q in ranked]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -255,7 +256,8 @@ class OryonPipeline:
                 class_scores = lambda side, masks: grounding(views[side].rgb, masks, prompt)  # noqa: E731
             return refine_pair_hypotheses((prob_a, prob_q), (anchor, query), self.cfg.mask_threshold,
                                           self.cfg.mask_refinement, prompt, top, class_scores, counterparts)
-        return [(1.0, self.image_mask(prob_a, anchor), self.image_mask(prob_q, query))]
+        with ThreadPoolExecutor(2) as pool:  # the views are independent, and numpy and scipy release the GIL
+            return [(1.0, *pool.map(self.image_mask, (prob_a, prob_q), (anchor, query)))]
 
     def image_mask(self, prob: np.ndarray, view: View) -> np.ndarray:
         """(H, W) bool object mask of one view from the network's (h, w) probabilities: thresholded at
