@@ -7,7 +7,8 @@ refined masks, the best pair only) and "default, best mask pair only" (the defau
 masks, no pose check) compare the matchers on the same masks, without the pose check; "default
 matching, the network's masks" is the default's matching and registration on the network's own masks
 (`mask_refine=none`: no refinement, no pose check), the pipeline as it stood before mask refinement with
-only its matcher changed (issue 8's time bound); "paper
+only its matcher changed, and "fast setting" refines each view's mask on its own (`mask_refine=depth`,
+no pose check): the two are timed against "paper setting, fp32" (issue 8's time bound); "paper
 setting, fp32" is the paper's setting with both encoders in fp32, as every pipeline ran before session 8
 (`encoder_dtype=auto` now runs lite's text encoder in bf16 where the CPU does so natively). `--prior
 oracle` gives the GT masks, as the oracle rows of an evaluation do (the default then needs no network).
@@ -49,6 +50,7 @@ def main() -> None:
         pipes["paper matching, default masks"] = OryonPipeline.from_pretrained("lite", overrides=PAPER_MATCHING)
         pipes["paper setting, fp32"] = OryonPipeline.from_pretrained("lite", overrides=PAPER + ["encoder_dtype=fp32"])
         pipes["default matching, the network's masks"] = OryonPipeline.from_pretrained("lite", overrides=["mask_refine=none"])
+        pipes["fast setting"] = OryonPipeline.from_pretrained("lite", overrides=["mask_refine=depth"])
         pipes["default, best mask pair only"] = OryonPipeline.from_pretrained(
             "lite", overrides=["mask_refinement.pose_check=1"])
 
@@ -77,8 +79,9 @@ def main() -> None:
         if base != "default":
             print(f"ratio default / {base}: {np.mean(totals['default']) / np.mean(totals[base]):.2f}")
     if a.prior == "predicted":
-        net, fp32 = "default matching, the network's masks", "paper setting, fp32"  # issue 8's time bound
-        print(f"{net} / {fp32}: {np.mean(totals[net]) / np.mean(totals[fp32]):.2f}")
+        fp32 = "paper setting, fp32"  # the pipeline as issue 8 found it: its time bound
+        for name in ("default matching, the network's masks", "fast setting"):
+            print(f"ratio {name} / {fp32}: {np.mean(totals[name]) / np.mean(totals[fp32]):.2f}")
         ours, paper = "default, best mask pair only", "paper matching, default masks"  # the same masks
         own = {name: sum(np.sum(stages[name].get(k, [])) for k in ("matching", "registration")) / len(pairs)
                for name in (ours, paper)}

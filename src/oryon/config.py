@@ -30,9 +30,11 @@ class PipelineConfig:
     min_mask_pixels: fewer predicted object pixels (at feature resolution) means "object not found".
     min_inliers: a registration backed by fewer inlier matches is reported as a failure, not a pose.
     mask_refine: "joint" (default: snap the predicted masks to RGB-D segments, choosing the object in
-        both views together), "depth" (each view on its own) or "none" (the paper: the thresholded
-        network mask); `oryon.mask_refine`, settings in `mask_refinement`, chosen on the seed-7
-        validation split (see README). Predicted masks only.
+        both views together, and checking the best pairs by their pose), "depth" (each view on its
+        own, no pose check: the fast setting, 0.6x the default's time per pair and about 0.6x its AR on
+        unseen objects) or "none" (the paper: the thresholded network mask); `oryon.mask_refine`,
+        settings in `mask_refinement`, chosen on the seed-7 validation split (see README). Predicted
+        masks only.
     depth_smoothing_mm: both depth maps go through a bilateral filter of this range sigma (mm) before
         mask refinement, matching and registration (`oryon.geometry.smooth_depth`; 0 = off): sensor noise
         is averaged within a surface, never across an object's outline or into a hole.
