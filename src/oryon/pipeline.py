@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import copy
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,7 +25,7 @@ from oryon.data.view import View, depth_unit_hint
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject, smooth_depth, subsample
 from oryon.io import write_json_atomic
-from oryon.mask_refine import refine_mask, refine_pair_hypotheses
+from oryon.mask_refine import map_views, refine_mask, refine_pair_hypotheses
 from oryon.matching import Matches, lift_matches, match_features, match_points
 from oryon.registration import (DepthEvidence, RegistrationConfig, RegistrationResult, for_spacing, register,
                                 screening)
@@ -256,8 +255,7 @@ class OryonPipeline:
                 class_scores = lambda side, masks: grounding(views[side].rgb, masks, prompt)  # noqa: E731
             return refine_pair_hypotheses((prob_a, prob_q), (anchor, query), self.cfg.mask_threshold,
                                           self.cfg.mask_refinement, prompt, top, class_scores, counterparts)
-        with ThreadPoolExecutor(2) as pool:  # the views are independent, and numpy and scipy release the GIL
-            return [(1.0, *pool.map(self.image_mask, (prob_a, prob_q), (anchor, query)))]
+        return [(1.0, *map_views(self.image_mask, (prob_a, prob_q), (anchor, query)))]
 
     def image_mask(self, prob: np.ndarray, view: View) -> np.ndarray:
         """(H, W) bool object mask of one view from the network's (h, w) probabilities: thresholded at
