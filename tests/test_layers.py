@@ -16,7 +16,8 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "oryon"
 # The first matching prefix decides (a module path like "oryon.data.bop" matches "oryon.data").
 LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("foundation: conventions, files, datasets",
-     ("oryon.errors", "oryon.settings", "oryon.io", "oryon.safe_torch", "oryon.geometry", "oryon.data")),
+     ("oryon.errors", "oryon.settings", "oryon.io", "oryon.safe_torch", "oryon.geometry", "oryon.parallel",
+      "oryon.data")),
     ("stages: network, matching, registration, metrics, baselines",
      ("oryon.model", "oryon.descriptors", "oryon.matching", "oryon.mask_refine", "oryon.registration",
       "oryon.metrics", "oryon.baselines")),

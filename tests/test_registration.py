@@ -145,3 +145,16 @@ def test_register_with_icp():
     res = register(P_a, P_q, RegistrationConfig(icp=True, verify=False), cloud_a=src, cloud_q=dst)
     _assert_pose(res.T, T, rot_deg=1.0, trans_mm=2.0)
     assert res.success and res.inliers.sum() >= 50
+
+
+def test_a_large_icp_batch_in_two_threads_equals_one_thread(monkeypatch):
+    """The halves of a batch run in two threads (oryon.parallel); the poses must not depend on it."""
+    import oryon.parallel
+
+    rng = np.random.default_rng(8)
+    src, dst, T = _partial_views(rng)
+    starts = np.stack([T @ make_T(axis_angle_to_R(rng.normal(size=3), np.radians(a)), rng.normal(0, 4, 3))
+                       for a in np.linspace(1.0, 12.0, 9)])
+    threaded = icp_refine(starts, src, dst, max_iterations=10, max_points=500)
+    monkeypatch.setattr(oryon.parallel, "WORKERS", 1)
+    np.testing.assert_array_equal(threaded, icp_refine(starts, src, dst, max_iterations=10, max_points=500))

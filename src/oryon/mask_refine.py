@@ -25,7 +25,6 @@ pipeline's pose check to judge.
 """
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -37,6 +36,7 @@ from scipy.sparse.csgraph import connected_components
 from oryon.data.descriptions import (COLOUR_CODE, SHAPE_WORD_RATIOS, SIZE_WORDS_MM, colour_codes,
                                     prompt_colour_words, prompt_shape_word, prompt_size_word)
 from oryon.data.view import View
+from oryon.parallel import map_threads
 from oryon.settings import setting, validate_settings
 
 MASK_REFINE_MODES = ("none", "depth", "joint")
@@ -673,13 +673,6 @@ def _full_size(mask: np.ndarray, view: View) -> np.ndarray:
     return cv2.resize(mask.astype(np.float32), (W, H), interpolation=cv2.INTER_LINEAR) >= 0.5
 
 
-def map_views(fn, *per_view) -> list:
-    """[fn(anchor's arguments), fn(query's arguments)] from one iterable per argument, the two views in
-    two threads: they are independent, and numpy, scipy and OpenCV release the GIL."""
-    with ThreadPoolExecutor(2) as pool:
-        return list(pool.map(fn, *per_view))
-
-
 def refine_pair_hypotheses(probs: tuple[np.ndarray, np.ndarray], views: tuple[View, View], threshold: float,
                            cfg: MaskRefineConfig | None = None, prompt: str | None = None,
                            top: int = 1, class_scores=None,
@@ -694,7 +687,7 @@ def refine_pair_hypotheses(probs: tuple[np.ndarray, np.ndarray], views: tuple[Vi
     """
     cfg = cfg or MaskRefineConfig()
     work = [work_resolution(p, v, cfg) for p, v in zip(probs, views)]
-    segments = tuple(map_views(lambda w: rgbd_segments(w[0], w[1], cfg), work))
+    segments = tuple(map_threads(lambda w: rgbd_segments(w[0], w[1], cfg), work))
     ranked = select_joint((work[0][3], work[1][3]), (work[0][2], work[1][2]), segments, threshold, cfg, prompt, top,
                           class_scores, counterparts)
     return [(score, _full_size(a, views[0]), _full_size(q, views[1])) for score, a, q in ranked]

@@ -25,8 +25,9 @@ from oryon.data.view import View, depth_unit_hint
 from oryon.errors import OryonInputError
 from oryon.geometry import backproject, smooth_depth, subsample
 from oryon.io import write_json_atomic
-from oryon.mask_refine import map_views, refine_mask, refine_pair_hypotheses
+from oryon.mask_refine import refine_mask, refine_pair_hypotheses
 from oryon.matching import Matches, lift_matches, match_features, match_points
+from oryon.parallel import map_threads
 from oryon.registration import (DepthEvidence, RegistrationConfig, RegistrationResult, for_spacing, register,
                                 screening)
 from oryon.registration.verify import StandardisedColours
@@ -255,7 +256,7 @@ class OryonPipeline:
                 class_scores = lambda side, masks: grounding(views[side].rgb, masks, prompt)  # noqa: E731
             return refine_pair_hypotheses((prob_a, prob_q), (anchor, query), self.cfg.mask_threshold,
                                           self.cfg.mask_refinement, prompt, top, class_scores, counterparts)
-        return [(1.0, *map_views(self.image_mask, (prob_a, prob_q), (anchor, query)))]
+        return [(1.0, *map_threads(self.image_mask, (prob_a, prob_q), (anchor, query)))]
 
     def image_mask(self, prob: np.ndarray, view: View) -> np.ndarray:
         """(H, W) bool object mask of one view from the network's (h, w) probabilities: thresholded at

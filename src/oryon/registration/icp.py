@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from oryon.errors import OryonInputError
 from oryon.geometry import kabsch, subsample, transform_points
+from oryon.parallel import map_halves
 from oryon.registration.result import MIN_CORRESPONDENCES
 
 
@@ -59,8 +60,8 @@ def icp_refine(
     """Refine T (dst ~ T src) by trimmed ICP, point-to-point or point-to-plane.
 
     Args:
-        T: (4, 4) initial transform, or (S, 4, 4) initial transforms refined independently (in one pass:
-            one k-d tree query and one batched fit per iteration serve all of them).
+        T: (4, 4) initial transform, or (S, 4, 4) initial transforms refined independently (one k-d tree
+            query and one batched fit per iteration serve all of them; a large batch runs in two threads).
         src_points: (N, 3) source cloud in mm (e.g. the anchor's masked object points).
         dst_points: (K, 3) target cloud in mm (the query's).
         max_distance: pairs further apart (mm) are ignored.
@@ -80,7 +81,15 @@ def icp_refine(
     if point_to_plane:
         dst = subsample(dst, 2 * max_points, seed + 1)  # normals cost kNN per point: a denser target adds little
         normals = surface_normals(dst)
-    tree = cKDTree(dst)
+    refined = map_halves(_refine_batch, Ts, src, dst, normals, cKDTree(dst), max_iterations, max_distance,
+                         trim_ratio, tol)
+    return refined.reshape(np.shape(T))
+
+
+def _refine_batch(Ts: np.ndarray, src: np.ndarray, dst: np.ndarray, normals: np.ndarray | None, tree: cKDTree,
+                  max_iterations: int, max_distance: float, trim_ratio: float, tol: float) -> np.ndarray:
+    """The ICP iterations of `icp_refine` for (S, 4, 4) transforms, each independent of the others."""
+    Ts = Ts.copy()
     active = np.arange(len(Ts))
     for _ in range(max_iterations):
         moved = transform_points(Ts[active], src)
@@ -102,4 +111,4 @@ def icp_refine(
         active = active[shift >= tol]
         if len(active) == 0:
             break
-    return Ts.reshape(np.shape(T))
+    return Ts

@@ -19,6 +19,7 @@ from functools import cached_property
 import numpy as np
 
 from oryon.geometry import invert_T, project, transform_points
+from oryon.parallel import map_threads
 
 
 COLOUR_STD_FLOOR = 8.0  # of 255: a plain-coloured object's pixel noise must not become a colour pattern
@@ -102,8 +103,9 @@ def consistency_scores(Ts: np.ndarray, anchor: DepthEvidence, query: DepthEviden
     """(S,) symmetric depth-consistency scores of S poses T_aq (S, 4, 4), each in [-w, 1]: the mean over
     A -> Q (T) and Q -> A (T^-1) of (share on the observed object surface, colour-weighted, see
     `one_way_consistency`) - w (share in free space)."""
-    on_aq, free_aq = one_way_consistency(Ts, anchor, query, tolerance, colour_weight, colour_sigma)
-    on_qa, free_qa = one_way_consistency(invert_T(Ts), query, anchor, tolerance, colour_weight, colour_sigma)
+    (on_aq, free_aq), (on_qa, free_qa) = map_threads(
+        lambda poses, src, dst: one_way_consistency(poses, src, dst, tolerance, colour_weight, colour_sigma),
+        (Ts, invert_T(Ts)), (anchor, query), (query, anchor))
     return 0.5 * ((on_aq - free_space_weight * free_aq) + (on_qa - free_space_weight * free_qa))
 
 
