@@ -26,7 +26,8 @@ def test_efficientnet_lite0_matches_timm():
         with torch.no_grad():
             for a, b in zip(ours(x), ref(x)):
                 assert a.shape == b.shape
-                torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
+                # ours runs channels-last: its convolutions sum in another order (float32 rounding)
+                torch.testing.assert_close(a, b, atol=5e-5, rtol=1e-4)
 
 
 def test_efficientnet_lite0_classifier_matches_timm():
