@@ -1,0 +1,89 @@
+"""Time per pair of this checkout's pipeline settings against the lite pipeline of an earlier commit.
+
+Issue 8 bounds the time per pair relative to the pipeline as it stood when the issue was filed (commit
+35f26ea, the lite preset with the paper's matching and fp32 encoders). `bench_pipeline_cost.py` times a
+stand-in for it in this checkout ("paper setting, fp32"), which shares this checkout's speed-ups; this
+script times the earlier commit's own code instead. Each setting runs in its own process on the same
+pairs, and the processes take turns for `--rounds` rounds, so a busy machine slows all alike; the first
+pair of every run warms up and is not counted.
+
+    git worktree add --detach /tmp/oryon-35f26ea 35f26ea
+    .venv/bin/python scripts/bench_against_commit.py data/bench0 /tmp/oryon-35f26ea --pairs 20 \\
+        --setting default= --setting "fast setting=mask_refine=depth"
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parents[1] / "src"
+
+
+def time_pairs(data: str, pairs: int, overrides: list[str]) -> dict:
+    """Mean wall seconds per pair of the lite pipeline (with `overrides`) over pairs 1..pairs-1 of the
+    test split of `data`; only API that the earlier commit has too."""
+    import numpy as np
+
+    from oryon.data.bop import BopDataset
+    from oryon.data.pairs import load_pairs
+    from oryon.pipeline import OryonPipeline
+
+    ds = BopDataset(data, "test")
+    chosen = load_pairs(Path(data) / "pairs" / "test.json")[:pairs]
+    pipe = OryonPipeline.from_pretrained("lite", overrides=overrides)
+    seconds = []
+    for p in chosen:
+        anchor, query = ds.view(p.scene_a, p.im_a), ds.view(p.scene_q, p.im_q)
+        t0 = time.perf_counter()
+        pipe(anchor, query, p.prompt)
+        seconds.append(time.perf_counter() - t0)
+    return {"seconds_per_pair": float(np.mean(seconds[1:]))}
+
+
+def run_setting(src: Path, data: str, pairs: int, overrides: list[str]) -> float:
+    env = dict(os.environ, PYTHONPATH=str(src), OMP_WAIT_POLICY=os.environ.get("OMP_WAIT_POLICY", "PASSIVE"))
+    args = [sys.executable, __file__, "--worker", data, "--pairs", str(pairs), "--overrides", json.dumps(overrides)]
+    out = subprocess.run(args, env=env, capture_output=True, text=True)
+    if out.returncode != 0:
+        sys.exit(f"bench_against_commit: the run on {src} failed: {out.stderr.strip().splitlines()[-1]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])["seconds_per_pair"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("data", help="a BOP dataset with a test split and pairs/test.json")
+    ap.add_argument("baseline", nargs="?", help="a checkout (worktree) of the earlier commit")
+    ap.add_argument("--pairs", type=int, default=20)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--setting", action="append", default=[],
+                    help='"NAME=override override ..." of this checkout (empty overrides: the default)')
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--overrides", default="[]", help=argparse.SUPPRESS)
+    a = ap.parse_args()
+    if a.worker:
+        print(json.dumps(time_pairs(a.data, a.pairs, json.loads(a.overrides))))
+        return
+    if a.baseline is None or not (Path(a.baseline) / "src" / "oryon").is_dir():
+        sys.exit("bench_against_commit: give a checkout of the earlier commit (its src/oryon must exist)")
+    runs = {"earlier commit, lite": (Path(a.baseline).resolve() / "src", [])}
+    for spec in a.setting or ["default="]:
+        name, _, overrides = spec.partition("=")
+        runs[name] = (HERE, overrides.split())
+    seconds = {name: [] for name in runs}
+    for r in range(a.rounds):
+        for name, (src, overrides) in runs.items():
+            seconds[name].append(run_setting(src, a.data, a.pairs, overrides))
+            print(f"round {r + 1}/{a.rounds} {name}: {seconds[name][-1]:.3f} s/pair", file=sys.stderr, flush=True)
+    base = sum(seconds["earlier commit, lite"]) / a.rounds
+    for name, values in seconds.items():
+        mean = sum(values) / a.rounds
+        print(f"{name:30s} {mean:.3f} s/pair  x{mean / base:.2f}  (rounds: {', '.join(f'{v:.3f}' for v in values)})")
+
+
+if __name__ == "__main__":
+    main()
