@@ -26,9 +26,10 @@ HERE = Path(__file__).resolve().parents[1] / "src"
 
 def time_pairs(data: str, pairs: int, overrides: list[str]) -> dict:
     """Mean wall seconds per pair of the lite pipeline (with `overrides`) over pairs 1..pairs-1 of the
-    test split of `data`; only API that the earlier commit has too."""
+    test split of `data`, and the code timed; only API that the earlier commit has too."""
     import numpy as np
 
+    import oryon
     from oryon.data.bop import BopDataset
     from oryon.data.pairs import load_pairs
     from oryon.pipeline import OryonPipeline
@@ -42,16 +43,20 @@ def time_pairs(data: str, pairs: int, overrides: list[str]) -> dict:
         t0 = time.perf_counter()
         pipe(anchor, query, p.prompt)
         seconds.append(time.perf_counter() - t0)
-    return {"seconds_per_pair": float(np.mean(seconds[1:]))}
+    return {"seconds_per_pair": float(np.mean(seconds[1:])), "code": str(Path(oryon.__file__).parent)}
 
 
-def run_setting(src: Path, data: str, pairs: int, overrides: list[str]) -> float:
+def run_setting(name: str, src: Path, data: str, pairs: int, overrides: list[str]) -> float:
     env = dict(os.environ, PYTHONPATH=str(src), OMP_WAIT_POLICY=os.environ.get("OMP_WAIT_POLICY", "PASSIVE"))
     args = [sys.executable, __file__, "--worker", data, "--pairs", str(pairs), "--overrides", json.dumps(overrides)]
     out = subprocess.run(args, env=env, capture_output=True, text=True)
     if out.returncode != 0:
-        sys.exit(f"bench_against_commit: the run on {src} failed: {out.stderr.strip().splitlines()[-1]}")
-    return json.loads(out.stdout.strip().splitlines()[-1])["seconds_per_pair"]
+        last = (out.stderr.strip().splitlines() or [f"exit code {out.returncode}"])[-1]
+        sys.exit(f"bench_against_commit: {name!r} ({' '.join(overrides) or 'defaults'}, code {src}) failed: {last}")
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    if Path(result["code"]).resolve() != (src / "oryon").resolve():  # an installed oryon shadowed PYTHONPATH
+        sys.exit(f"bench_against_commit: {name!r} ran the code in {result['code']}, not {src / 'oryon'}")
+    return result["seconds_per_pair"]
 
 
 def main() -> None:
@@ -70,14 +75,18 @@ def main() -> None:
         return
     if a.baseline is None or not (Path(a.baseline) / "src" / "oryon").is_dir():
         sys.exit("bench_against_commit: give a checkout of the earlier commit (its src/oryon must exist)")
+    if a.pairs < 2 or a.rounds < 1:
+        sys.exit("bench_against_commit: --pairs must be at least 2 (the first warms up) and --rounds at least 1")
     runs = {"earlier commit, lite": (Path(a.baseline).resolve() / "src", [])}
     for spec in a.setting or ["default="]:
-        name, _, overrides = spec.partition("=")
+        name, sep, overrides = spec.partition("=")
+        if not sep or not name:
+            sys.exit(f'bench_against_commit: --setting {spec!r}: write "NAME=overrides" ("NAME=" for the defaults)')
         runs[name] = (HERE, overrides.split())
     seconds = {name: [] for name in runs}
     for r in range(a.rounds):
         for name, (src, overrides) in runs.items():
-            seconds[name].append(run_setting(src, a.data, a.pairs, overrides))
+            seconds[name].append(run_setting(name, src, a.data, a.pairs, overrides))
             print(f"round {r + 1}/{a.rounds} {name}: {seconds[name][-1]:.3f} s/pair", file=sys.stderr, flush=True)
     base = sum(seconds["earlier commit, lite"]) / a.rounds
     for name, values in seconds.items():

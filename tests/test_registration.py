@@ -147,7 +147,8 @@ def test_register_with_icp():
     assert res.success and res.inliers.sum() >= 50
 
 
-def test_a_large_icp_batch_in_two_threads_equals_one_thread(monkeypatch):
+@pytest.mark.parametrize("point_to_plane", [False, True])
+def test_a_large_icp_batch_in_two_threads_equals_one_thread(monkeypatch, point_to_plane):
     """The halves of a batch run in two threads (oryon.parallel); the poses must not depend on it."""
     import oryon.parallel
 
@@ -155,6 +156,9 @@ def test_a_large_icp_batch_in_two_threads_equals_one_thread(monkeypatch):
     src, dst, T = _partial_views(rng)
     starts = np.stack([T @ make_T(axis_angle_to_R(rng.normal(size=3), np.radians(a)), rng.normal(0, 4, 3))
                        for a in np.linspace(1.0, 12.0, 9)])
-    threaded = icp_refine(starts, src, dst, max_iterations=10, max_points=500)
-    monkeypatch.setattr(oryon.parallel, "WORKERS", 1)
-    np.testing.assert_array_equal(threaded, icp_refine(starts, src, dst, max_iterations=10, max_points=500))
+    refined = {}
+    for workers in (2, 1):
+        monkeypatch.setattr(oryon.parallel, "WORKERS", workers)
+        refined[workers] = icp_refine(starts, src, dst, max_iterations=10, max_points=500,
+                                      point_to_plane=point_to_plane)
+    np.testing.assert_array_equal(refined[2], refined[1])

@@ -75,6 +75,23 @@ def test_verification_picks_the_true_pose_among_hypotheses():
     assert flipped_hypotheses(T_gt[None], ev_a.points).shape == (3, 4, 4)
 
 
+def test_verification_scores_do_not_depend_on_threads(monkeypatch):
+    """The two directions of the score run in two threads (oryon.parallel): the same scores in one."""
+    import oryon.parallel
+
+    anchor, query, info, mask_a, mask_q = _example_masks()
+    T_gt = np.asarray(info["T_aq_gt"])
+    rng = np.random.default_rng(3)
+    hypotheses = np.stack([make_T(axis_angle_to_R(rng.normal(size=3), np.radians(a)), rng.normal(0, 5, 3)) @ T_gt
+                           for a in (0.0, 5.0, 20.0, 90.0)])
+    scores = {}
+    for workers in (2, 1):
+        monkeypatch.setattr(oryon.parallel, "WORKERS", workers)
+        scores[workers] = best_verified(hypotheses, _evidence(anchor, mask_a), _evidence(query, mask_q),
+                                        tolerance=10.0, free_space_weight=1.0)[1]
+    np.testing.assert_array_equal(scores[2], scores[1])
+
+
 def _two_colour_card(T_aq: np.ndarray, gain: float = 1.0, offset: float = 0.0):
     """A 200 x 100 mm card, red on its left half and blue on its right, 500 mm in front of the camera
     (anchor frame), seen moved by T_aq (a motion in its plane) before a wall at 800 mm: rgb (H, W, 3)

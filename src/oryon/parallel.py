@@ -11,11 +11,13 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-WORKERS = max(1, min(2, os.cpu_count() or 1))  # this module serves 2-piece work: more threads only contend
+# This module serves 2-piece work: more threads only contend. A process given fewer cores (an
+# evaluation worker) lowers it.
+WORKERS = max(1, min(2, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
 
 
 def map_threads(fn, *iterables) -> list:
-    """[fn(*args) for args in zip(*iterables)], each call in its own thread (at most `WORKERS` at once)."""
+    """[fn(*args) for args in zip(*iterables)], computed by `WORKERS` threads (with 1, in order in one)."""
     with ThreadPoolExecutor(WORKERS) as pool:
         return list(pool.map(fn, *iterables))
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from oryon import parallel
 from oryon.baselines.fpfh import FpfhBaselineConfig
 from oryon.baselines.sift import SiftConfig
 from oryon.config import PipelineConfig
@@ -187,6 +188,7 @@ def _init_worker(data_root: str, split: str, cfg: EvalConfig, threads: int) -> N
     import torch
 
     torch.set_num_threads(threads)
+    parallel.WORKERS = max(1, min(parallel.WORKERS, threads))  # the processes already share the cores
     _WORKER = _Worker(data_root, split, cfg)
 
 
