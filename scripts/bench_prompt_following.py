@@ -2,6 +2,12 @@
 for the prompt of one object and for the prompt of a distractor in the same image.
 
     .venv/bin/python scripts/bench_prompt_following.py data/bench [--images 60] [--model lite] [--set KEY=VALUE]
+        [--network-prompt object]
+
+`--network-prompt object` gives the network the word "object" (or another variant of
+`oryon.data.prompts`) while mask refinement reads the object's description: on a validation split, where
+the network knows every object, this measures how far refinement's own prompt cues (colour, size and
+shape words, class grounding) follow the prompt, as they must where the network knows nothing of it.
 
 Prints, over (image, target, distractor) triplets: mean IoU of the mask with the named object and
 with the other one, how often the mask overlaps the named object more than the distractor, and how
@@ -14,6 +20,7 @@ import argparse
 import numpy as np
 
 from oryon.data.bop import BopDataset
+from oryon.data.prompts import PROMPT_VARIANTS, prompt_variant
 from oryon.metrics import mask_iou
 from oryon.pipeline import OryonPipeline
 
@@ -26,6 +33,8 @@ def main() -> None:
     ap.add_argument("--model", default="lite")
     ap.add_argument("--min-visib", type=float, default=0.6)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="pipeline setting (repeatable)")
+    ap.add_argument("--network-prompt", default="full", choices=PROMPT_VARIANTS,
+                    help="the prompt variant the network sees (mask refinement reads the description)")
     a = ap.parse_args()
     ds = BopDataset(a.data, a.split)
     pipe = OryonPipeline.from_pretrained(a.model, overrides=a.set)
@@ -46,8 +55,13 @@ def main() -> None:
             continue
         view = ds.view(s, i)
         gt_t, gt_d = ds.mask_visib(s, i, g_t), ds.mask_visib(s, i, g_d)
-        m_t, _ = pipe.predict_masks(view, view, ds.objects[o_t]["description"])
-        m_d, _ = pipe.predict_masks(view, view, ds.objects[o_d]["description"])
+
+        def mask(obj_id: int) -> np.ndarray:
+            meta = ds.objects[obj_id]
+            probs = pipe.predict_probabilities(view, view, prompt_variant(meta, a.network_prompt))
+            return pipe.pair_masks(*probs, *pipe.smoothed_views(view, view), meta["description"])[0]
+
+        m_t, m_d = mask(o_t), mask(o_d)
         rows.append({"iou_named_t": mask_iou(m_t, gt_t), "iou_other_t": mask_iou(m_t, gt_d),
                      "iou_named_d": mask_iou(m_d, gt_d), "iou_other_d": mask_iou(m_d, gt_t)})
         print(f"scene {s} im {i}: {ds.objects[o_t]['description']!r}: IoU {rows[-1]['iou_named_t']:.2f} "
