@@ -58,6 +58,19 @@ def test_ransac_deterministic_for_a_seed():
     np.testing.assert_array_equal(ransac_kabsch(P_a, P_q, seed=7).T, ransac_kabsch(P_a, P_q, seed=7).T)
 
 
+def test_ransac_on_unrelated_points_reports_nothing_and_warns_nothing():
+    """Matches that hold no pose (not one inlier in any fit) end the sampling without a numpy warning
+    in the user's output, and give confidence 0."""
+    import warnings
+
+    rng = np.random.default_rng(0)
+    P_a, P_q = rng.uniform(0, 1000, (200, 3)), rng.uniform(0, 1000, (200, 3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = ransac_kabsch(P_a, P_q, threshold=1.0)
+    assert result.confidence == 0.0
+
+
 def test_confidence_drops_with_outliers():
     rng = np.random.default_rng(4)
     clean = spectral_registration(*bench.synthetic_correspondences(200, 0.0, rng)[:2])

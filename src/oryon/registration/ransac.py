@@ -94,8 +94,9 @@ def ransac_kabsch(
         best_Ts, best_scores = pool_Ts[top], pool_scores[top]
         best_count = max(best_count, int((r < threshold).sum(1).max()))
         # Standard adaptive stopping: samples needed for an all-inlier draw at the best inlier ratio so far.
+        # w = 0: not one fit of a whole chunk has an inlier, so the matches hold no pose to find: stop too.
         w = best_count / n
-        if w >= 1.0 or drawn >= np.log(1 - success_prob) / np.log(max(1 - w**3, 1e-12)):
+        if w >= 1.0 or w == 0.0 or drawn >= np.log(1 - success_prob) / np.log(max(1 - w**3, 1e-12)):
             break
     if len(best_Ts) == 0:
         if not any_shaped:
