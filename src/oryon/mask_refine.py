@@ -570,8 +570,9 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     words = prompt_colour_words(prompt) if prompt and cfg.prompt_colour_weight > 0 else set()
     size_word = prompt_size_word(prompt) if prompt and cfg.prompt_size_weight > 0 else None
     shape_word = prompt_shape_word(prompt) if prompt and cfg.prompt_shape_weight > 0 else None
-    described = []
-    for side, (prob, rgb, s, hs) in enumerate(zip(probs, rgbs, segments, hyps)):
+    def describe(side: int) -> tuple[np.ndarray, ...]:
+        """The cues of each hypothesis of one view (the factors of the pair score above)."""
+        prob, rgb, s, hs = probs[side], rgbs[side], segments[side], hyps[side]
         pixels = [selection_pixels(s, keep) for keep in hs]
         points = [s.points[m] for m in pixels]
         mass = max(float(prob[prob >= cfg.joint_min_prob].sum()), 1e-6)
@@ -579,15 +580,18 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
         if words:  # colour-coded only where a hypothesis lies: the rest of the image is never read
             named, anywhere = np.zeros(rgb.shape[:2], bool), np.logical_or.reduce(pixels)
             named[anywhere] = np.isin(colour_codes(rgb[anywhere]), [COLOUR_CODE[w] for w in words])
-        described.append((np.array([max(prob[m].mean(), 1e-3) for m in pixels]),  # class candidates: ~0
-                          np.array([colour_histogram(rgb[m]) for m in pixels]),
-                          np.array([max(principal_extents(x)[0], 1e-3) for x in points]),
-                          np.array([max(float(prob[m].sum()) / mass, 0.01) for m in pixels]),
-                          np.array([named_colour_share(named, m) if words else 1.0 for m in pixels]),
-                          np.array([size_word_fit(size_word, visible_diameter(x)) if size_word else 1.0
-                                    for x in points]),
-                          np.array([shape_word_fit(shape_word, x, s.up) for x in points]),
-                          _relative_class_scores(class_scores, side, pixels, cfg.class_share)))
+        return (np.array([max(prob[m].mean(), 1e-3) for m in pixels]),  # class candidates: ~0
+                np.array([colour_histogram(rgb[m]) for m in pixels]),
+                np.array([max(principal_extents(x)[0], 1e-3) for x in points]),
+                np.array([max(float(prob[m].sum()) / mass, 0.01) for m in pixels]),
+                np.array([named_colour_share(named, m) if words else 1.0 for m in pixels]),
+                np.array([size_word_fit(size_word, visible_diameter(x)) if size_word else 1.0
+                          for x in points]),
+                np.array([shape_word_fit(shape_word, x, s.up) for x in points]),
+                _relative_class_scores(class_scores, side, pixels, cfg.class_share))
+
+    # the views are independent (the classifier's crops included): two threads
+    described = map_threads(describe, (0, 1))
     (p_a, h_a, e_a, c_a, n_a, z_a, f_a, k_a), (p_q, h_q, e_q, c_q, n_q, z_q, f_q, k_q) = described
     colour, size = bhattacharyya(h_a[:, None], h_q[None]), extent_ratio(e_a[:, None], e_q[None])  # (ka, kq)
     score = (p_a[:, None] * p_q[None] * colour ** cfg.colour_weight * size ** cfg.size_weight
