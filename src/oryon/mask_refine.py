@@ -570,6 +570,7 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     words = prompt_colour_words(prompt) if prompt and cfg.prompt_colour_weight > 0 else set()
     size_word = prompt_size_word(prompt) if prompt and cfg.prompt_size_weight > 0 else None
     shape_word = prompt_shape_word(prompt) if prompt and cfg.prompt_shape_weight > 0 else None
+
     def describe(side: int) -> tuple[np.ndarray, ...]:
         """The cues of each hypothesis of one view (the factors of the pair score above)."""
         prob, rgb, s, hs = probs[side], rgbs[side], segments[side], hyps[side]
