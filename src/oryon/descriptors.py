@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from oryon.errors import OryonInputError
-from oryon.geometry import backproject, project
+from oryon.geometry import cached_per_mask, masked_points, project
 from oryon.settings import setting, validate_settings
 
 
@@ -127,23 +127,15 @@ def object_clouds(depth_a: np.ndarray, K_a: np.ndarray, mask_a: np.ndarray, dept
     """The masked, downsampled object clouds of both views, on one voxel size (see `voxel_size`).
 
     depth_*: (H, W) mm, 0 = missing; K_*: (3, 3); mask_*: (H, W) bool object masks.
-    cache: a dict shared by calls on the same two views and settings (the pose check tries mask pairs
-        that share one view's mask): each view's cloud is then made once per mask and voxel size.
+    cache: a `oryon.geometry.cached_per_mask` cache of calls on the same two views and settings: each
+        view's masked points are then made once per mask, its cloud once per mask and voxel size.
     """
-    full_a, full_q = backproject(depth_a, K_a, mask_a)[0], backproject(depth_q, K_q, mask_q)[0]
+    full_a, full_q = masked_points(depth_a, K_a, mask_a, 0, cache), masked_points(depth_q, K_q, mask_q, 1, cache)
     voxel = voxel_size(full_a, full_q, cfg)
     if voxel <= 0:
         return ObjectCloud.empty(), ObjectCloud.empty()
-
-    def cloud(side: int, points: np.ndarray, K: np.ndarray, mask: np.ndarray) -> ObjectCloud:
-        if cache is None:
-            return object_cloud(points, K, voxel, cfg)
-        key = (side, voxel, mask.shape, np.packbits(mask).tobytes())
-        if key not in cache:
-            cache[key] = object_cloud(points, K, voxel, cfg)
-        return cache[key]
-
-    return cloud(0, full_a, K_a, mask_a), cloud(1, full_q, K_q, mask_q)
+    return tuple(cached_per_mask(cache, ("object cloud", side, voxel), mask, lambda: object_cloud(points, K, voxel, cfg))
+                 for side, (points, K, mask) in enumerate(((full_a, K_a, mask_a), (full_q, K_q, mask_q))))
 
 
 def sample_grid(features: np.ndarray, uv: np.ndarray, image_hw: tuple[int, int]) -> np.ndarray:

@@ -95,6 +95,24 @@ def backproject(depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None
     return backproject_pixels(depth, K, np.stack([u, v], axis=1)), np.stack([u, v], axis=1)
 
 
+def cached_per_mask(cache: dict | None, key: tuple, mask: np.ndarray, make):
+    """make() for one view's (H, W) bool `mask`, made once per `key` and mask content when `cache` (a dict
+    shared by calls on the same views) is given: the pose check tries mask pairs that share one view's mask."""
+    if cache is None:
+        return make()
+    key = (*key, mask.shape, np.packbits(mask).tobytes())
+    if key not in cache:
+        cache[key] = make()
+    return cache[key]
+
+
+def masked_points(depth: np.ndarray, K: np.ndarray, mask: np.ndarray, side: int = 0,
+                  cache: dict | None = None) -> np.ndarray:
+    """(N, 3) camera points (mm) of the (H, W) bool mask's valid depth pixels (`backproject`), made once per
+    mask of view `side` (0 anchor, 1 query) with a `cached_per_mask` cache."""
+    return cached_per_mask(cache, ("points", side), mask, lambda: backproject(depth, K, mask)[0])
+
+
 def backproject_pixels(depth: np.ndarray, K: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Lift (N, 2) integer pixels (u, v) with their depth (mm) to (N, 3) camera points."""
     uv = np.asarray(uv).astype(np.int64)

@@ -23,7 +23,7 @@ from oryon.data.images import resize_mask, write_mask
 from oryon.data.prompts import check_prompt
 from oryon.data.view import View, depth_unit_hint
 from oryon.errors import OryonInputError
-from oryon.geometry import backproject, smooth_depth, subsample
+from oryon.geometry import backproject, cached_per_mask, masked_points, smooth_depth, subsample
 from oryon.io import write_json_atomic
 from oryon.mask_refine import refine_mask, refine_pair_hypotheses
 from oryon.matching import Matches, lift_matches, match_features, match_points
@@ -83,22 +83,29 @@ class PoseResult:
 
 def solve_pose(matches: Matches, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
                cfg: PipelineConfig, timings: dict | None = None,
-               registration: RegistrationConfig | None = None) -> PoseResult:
+               registration: RegistrationConfig | None = None, cache: dict | None = None) -> PoseResult:
     """Lift pixel matches to 3D with depth and register them (under `registration`, default
-    cfg.registration): the path every method shares."""
+    cfg.registration): the path every method shares. cache: a dict shared by calls on the same two views
+    (`oryon.geometry.cached_per_mask`): each view's masked cloud and evidence are made once per mask."""
     timings = {} if timings is None else timings
     t0 = time.perf_counter()
     P_a, P_q, keep = lift_matches(matches, anchor.depth, anchor.K, query.depth, query.K)
     lifted = matches.subset(keep)
     clouds, rc = {}, for_spacing(registration or cfg.registration, matches.spacing)
     if rc.icp or rc.verify:
-        clouds = {"cloud_a": backproject(anchor.depth, anchor.K, mask_a)[0],
-                  "cloud_q": backproject(query.depth, query.K, mask_q)[0]}
+        clouds = {"cloud_a": masked_points(anchor.depth, anchor.K, mask_a, 0, cache),
+                  "cloud_q": masked_points(query.depth, query.K, mask_q, 1, cache)}
     if rc.verify:
+        colours = rc.verify_colour_weight > 0
+
+        def evidence(cloud: np.ndarray, view: View, mask: np.ndarray) -> DepthEvidence:
+            return DepthEvidence(subsample(cloud, EVIDENCE_POINTS, rc.seed), view.depth, view.K, mask,
+                                 StandardisedColours(view.rgb, mask) if colours else None)
+
         clouds["evidence"] = tuple(
-            DepthEvidence(subsample(clouds[cloud], EVIDENCE_POINTS, rc.seed), view.depth, view.K, mask,
-                          StandardisedColours(view.rgb, mask) if rc.verify_colour_weight > 0 else None)
-            for cloud, view, mask in (("cloud_a", anchor, mask_a), ("cloud_q", query, mask_q)))
+            cached_per_mask(cache, ("evidence", side, rc.seed, colours), mask,
+                            lambda: evidence(clouds[cloud], view, mask))
+            for side, (cloud, view, mask) in enumerate((("cloud_a", anchor, mask_a), ("cloud_q", query, mask_q))))
     reg: RegistrationResult = register(P_a, P_q, rc, **clouds)
     timings["registration"] = time.perf_counter() - t0
     T, reason = reg.T, reg.reason
@@ -286,9 +293,10 @@ class OryonPipeline:
         net = None
         if masks is None or descriptor != "geometric":
             net, timings["network"] = self._network(anchor, query, prompt)
+        cache: dict = {}  # the views' clouds, made once per mask (`oryon.geometry.cached_per_mask`)
         if masks is not None:
             return self._pose_from_masks(anchor, query, *(np.asarray(m, bool) for m in masks), net, timings,
-                                         predicted=False)
+                                         predicted=False, cache=cache)
         t0 = time.perf_counter()
         check = self.cfg.mask_refinement
         hypotheses = self.pair_mask_hypotheses(net["prob_a"], net["prob_q"], anchor, query, prompt,
@@ -296,13 +304,13 @@ class OryonPipeline:
         if self.cfg.mask_refine != "none":
             timings["mask_refine"] = time.perf_counter() - t0
         if len(hypotheses) == 1:
-            return self._pose_from_masks(anchor, query, *hypotheses[0][1:], net, timings)
+            return self._pose_from_masks(anchor, query, *hypotheses[0][1:], net, timings, cache=cache)
         # the object is the hypothesis pair whose masks also agree on a pose (see MaskRefineConfig.pose_check)
         trial = screening(self.cfg.registration) if check.pose_check_screen else self.cfg.registration
-        results, clouds = [], {}  # hypotheses share masks: each view's cloud is made once per mask
+        results = []
         for _, mask_a, mask_q in hypotheses:
             results.append(self._pose_from_masks(anchor, query, mask_a, mask_q, net, dict(timings),
-                                                 registration=trial, clouds=clouds))
+                                                 registration=trial, cache=cache))
             if results[-1].confidence >= check.pose_check_accept:  # agreed on a pose: the others are not tried
                 break
         ranked = np.argsort([-score * max(r.confidence, 1e-3) ** check.pose_check_weight
@@ -312,7 +320,7 @@ class OryonPipeline:
             full = []
             for tried in (results[k] for k in ranked if len(results[k].matches)):
                 full.append(solve_pose(tried.matches, anchor, query, tried.mask_a, tried.mask_q, self.cfg,
-                                       dict(tried.timings, matching=0.0)))
+                                       dict(tried.timings, matching=0.0), cache=cache))
                 if full[-1].ok:
                     break
             if full:  # the first success, else the best pair's failure
@@ -324,10 +332,10 @@ class OryonPipeline:
 
     def _pose_from_masks(self, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
                          net: dict | None, timings: dict, predicted: bool = True,
-                         registration: RegistrationConfig | None = None, clouds: dict | None = None) -> PoseResult:
+                         registration: RegistrationConfig | None = None, cache: dict | None = None) -> PoseResult:
         """Match inside the (H, W) bool masks (`predicted` by the network, or given) and register (under
-        `registration`, default the pipeline's); `clouds`: a cache of object clouds for these views
-        (`oryon.descriptors.object_clouds`)."""
+        `registration`, default the pipeline's); `cache`: a `oryon.geometry.cached_per_mask` cache for
+        these views."""
         descriptor = self.cfg.matching.descriptor
         if predicted and self.cfg.mask_refine == "none":  # the network's own cells, not a resized mask
             cell_a, cell_q = net["prob_a"] > self.cfg.mask_threshold, net["prob_q"] > self.cfg.mask_threshold
@@ -344,18 +352,18 @@ class OryonPipeline:
             matches = match_features(net["feats_a"], net["feats_q"], cell_a, cell_q, anchor.size, query.size,
                                      self.cfg.matching)
         else:
-            matches = self._match_shape(anchor, query, mask_a, mask_q, net, clouds)
+            matches = self._match_shape(anchor, query, mask_a, mask_q, net, cache)
         timings["matching"] = time.perf_counter() - t0
-        return solve_pose(matches, anchor, query, mask_a, mask_q, self.cfg, timings, registration)
+        return solve_pose(matches, anchor, query, mask_a, mask_q, self.cfg, timings, registration, cache)
 
     def _match_shape(self, anchor: View, query: View, mask_a: np.ndarray, mask_q: np.ndarray,
-                     net: dict | None, clouds: dict | None = None) -> Matches:
+                     net: dict | None, cache: dict | None = None) -> Matches:
         """Matches between the masked object clouds by geometric or fused point descriptors."""
         from oryon.descriptors import object_clouds, point_descriptors
 
         mc = self.cfg.matching
         cloud_a, cloud_q = object_clouds(anchor.depth, anchor.K, mask_a, query.depth, query.K, mask_q,
-                                         mc.geometric, clouds)
+                                         mc.geometric, cache)
         desc = [point_descriptors(cloud, mc.descriptor, mc.geometric.visual_weight,
                                   None if net is None else net[feats], view.size)
                 for cloud, view, feats in ((cloud_a, anchor, "feats_a"), (cloud_q, query, "feats_q"))]
