@@ -554,17 +554,19 @@ def select_joint(probs: tuple[np.ndarray, np.ndarray], rgbs: tuple[np.ndarray, n
     by (class_a class_q)^prompt_class_weight, each over the best of its view.
     A view without hypotheses falls back to `select_segments` in both views (one pair, score 0).
     """
-    stats = [_segment_stats(p, s, threshold, cfg) for p, s in zip(probs, segments)]
     grounded = class_scores is not None and cfg.prompt_class_weight > 0
     class_scores = class_scores if grounded else None
-    hyps, graphs = [], [segment_adjacency(s, cfg.touch_mm) for s in segments]
-    for st, prob, s, graph in zip(stats, probs, segments, graphs):
-        h = candidate_objects(st[0], st[1], graph, cfg,
-                              cfg.class_candidates if grounded else 0)
+
+    def hypotheses(prob: np.ndarray, s: Segments) -> tuple:
+        """A view's segment stats, segment adjacency and object hypotheses (segment selections)."""
+        st, graph = _segment_stats(prob, s, threshold, cfg), segment_adjacency(s, cfg.touch_mm)
+        h = candidate_objects(st[0], st[1], graph, cfg, cfg.class_candidates if grounded else 0)
         confident = _depth_keep(prob, s, threshold, cfg, st)
         if confident is not None:
             h += _clusters(s, confident, cfg.cluster_mm)
-        hyps.append(h)
+        return st, graph, h
+
+    stats, graphs, hyps = zip(*map_threads(hypotheses, probs, segments))  # the views are independent
     if any(len(h) == 0 for h in hyps):
         return [(0.0, *(select_segments(p, s, threshold, cfg) for p, s in zip(probs, segments)))]
     words = prompt_colour_words(prompt) if prompt and cfg.prompt_colour_weight > 0 else set()
@@ -635,15 +637,15 @@ def _counterparts(best: tuple[int, int], best_pair: tuple[float, np.ndarray, np.
     views: per view (segments, segment stats, image, `segment_adjacency`, hypotheses, their colour
     histograms, their largest extents), as `select_joint` has them.
     """
-    out = []
-    for side in (0, 1):
-        other = 1 - side
+
+    def of_side(side: int) -> list[tuple[float, np.ndarray, np.ndarray]]:
+        other, out = 1 - side, []
         s, (_, objects, _), rgb, graph, hyps, _, _ = views[other]
         *_, hists, extents = views[side]
         seed_hist, seed_extent = hists[best[side]], extents[best[side]]
         ids = np.flatnonzero(objects & ~hyps[best[other]])
         if len(ids) == 0:
-            continue
+            return out
         # an object is often cut into two touching segments (a mug's inside and outside)
         touching = graph[ids][:, ids].tocoo()
         groups = [[i] for i in ids] + [[ids[i], ids[j]] for i, j in zip(touching.row, touching.col) if i < j]
@@ -654,7 +656,9 @@ def _counterparts(best: tuple[int, int], best_pair: tuple[float, np.ndarray, np.
         for j in np.argsort(-colour * extent_ratio(extent, seed_extent), kind="stable")[: cfg.counterpart_candidates]:
             pair_score = best_pair[0] * cfg.counterpart_weight * float(colour[j]) ** cfg.colour_weight
             out.append((pair_score, best_pair[1], pixels[j]) if side == 0 else (pair_score, pixels[j], best_pair[2]))
-    return out
+        return out
+
+    return [pair for pairs in map_threads(of_side, (0, 1)) for pair in pairs]  # the sides are independent
 
 
 def work_resolution(prob: np.ndarray, view: View, cfg: MaskRefineConfig):

@@ -43,12 +43,14 @@ def hypothesis_crop(rgb: np.ndarray, mask: np.ndarray, size: int, margin: float 
     H, W = rgb.shape[:2]
     if mask.shape != (H, W):
         mask = cv2.resize(mask.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST) > 0
-    ys, xs = np.nonzero(mask)
+    ys, xs = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
     if len(ys) == 0:
         return np.full((size, size, 3), GREY, np.uint8)
-    cy, cx = (ys.min() + ys.max() + 1) / 2, (xs.min() + xs.max() + 1) / 2
-    scale = size / (max(ys.max() + 1 - ys.min(), xs.max() + 1 - xs.min()) * (1 + 2 * margin))
-    image = np.where(mask[..., None], rgb, np.uint8(GREY))
+    y0, y1, x0, x1 = ys[0], ys[-1] + 1, xs[0], xs[-1] + 1
+    cy, cx = (y0 + y1) / 2, (x0 + x1) / 2
+    scale = size / (max(y1 - y0, x1 - x0) * (1 + 2 * margin))
+    image = np.full_like(rgb, GREY)  # grey outside the mask's box without reading it
+    image[y0:y1, x0:x1] = np.where(mask[y0:y1, x0:x1, None], rgb[y0:y1, x0:x1], np.uint8(GREY))
     M = np.float32([[scale, 0, size / 2 - cx * scale], [0, scale, size / 2 - cy * scale]])
     # bilinear both ways (warpAffine has no area filter): what the default's validation numbers used
     return cv2.warpAffine(image, M, (size, size), flags=cv2.INTER_LINEAR, borderValue=(GREY, GREY, GREY))
