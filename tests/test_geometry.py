@@ -66,3 +66,19 @@ def test_depth_smoothing_averages_noise_within_a_surface_and_keeps_edges_and_hol
     assert np.std((out - depth)[inner]) < 0.5 * np.std((noisy - depth)[inner])
     assert out[10, 10] == 0.0 and np.abs(out[11, 10] - 800) < 10  # the hole stays, its neighbours ignore it
     assert np.all(np.abs(out[:, 39] - 800) < 10) and np.all(np.abs(out[:, 40] - 600) < 10)  # no mixing across the step
+
+
+def test_masked_points_are_made_once_per_mask_content_and_view():
+    K = g.make_K(600, 610, 32, 24)
+    depth = np.full((48, 64), 750.0, np.float32)
+    mask = np.zeros((48, 64), bool)
+    mask[10:20, 10:30] = True
+    cache: dict = {}
+    first = g.masked_points(depth, K, mask, 0, cache)
+    assert np.array_equal(first, g.backproject(depth, K, mask)[0])
+    assert g.masked_points(depth, K, mask.copy(), 0, cache) is first  # equal content: the cached points
+    assert g.masked_points(depth, K, mask, 1, cache) is not first  # the other view has its own entry
+    other = mask.copy()
+    other[30, 40] = True
+    assert len(g.masked_points(depth, K, other, 0, cache)) == len(first) + 1
+    assert len(cache) == 3
