@@ -99,6 +99,12 @@ for s in 0 99; do  # each view refined on its own, no pose check (the fast setti
   ev s$s-netmask-pred bench$s --prior predicted --set pipeline.mask_refine=none
   ev n$s-netmask-pred bench$s-noisy --prior predicted --set pipeline.mask_refine=none
 done
+for s in 0 99; do  # shorter pose checks: the best 2 joint pairs, then 1 or no counterpart per view (session 16)
+  ev s$s-pc2cp1-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check=2 --set pipeline.mask_refinement.counterpart_candidates=1
+  ev n$s-pc2cp1-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.pose_check=2 --set pipeline.mask_refinement.counterpart_candidates=1
+  ev s$s-pc2cp0-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check=2 --set pipeline.mask_refinement.counterpart_candidates=0
+  ev n$s-pc2cp0-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.pose_check=2 --set pipeline.mask_refinement.counterpart_candidates=0
+done
 for s in 0 99; do  # verification by depth alone (no colour)
   ev s$s-nocolour-oracle bench$s --prior oracle --set pipeline.registration.verify_colour_weight=0
   ev n$s-nocolour-oracle bench$s-noisy --prior oracle --set pipeline.registration.verify_colour_weight=0

@@ -24,6 +24,8 @@ SETTINGS = (  # (run name, matching, verification)
     ("nosize", "geometric, no size or shape words, fp32 text encoder (the session-6 default)", "yes"),
     ("nosmooth", "geometric, raw depth (`depth_smoothing_mm=0`)", "yes"),
     ("nocolour", "geometric, verification by depth only (`verify_colour_weight=0`)", "depth only"),
+    ("pc2cp1", "geometric, a shorter pose check: the best 2 pairs, then 1 counterpart per view (`mask_refinement.pose_check=2 counterpart_candidates=1`)", "yes"),
+    ("pc2cp0", "geometric, the best 2 pairs, no counterparts (`mask_refinement.pose_check=2 counterpart_candidates=0`)", "yes"),
     ("nopc", "geometric, no pose check of the mask hypotheses (`mask_refinement.pose_check=1`)", "yes"),
     ("depth", "geometric, each view's mask refined on its own, no pose check (`mask_refine=depth`, the fast setting)", "yes"),
     ("netmask", "geometric, the network's own masks: no refinement, no pose check (`mask_refine=none`)", "yes"),
