@@ -28,11 +28,12 @@ import numpy as np
 
 from oryon.data.bop import BopDataset
 from oryon.data.pairs import load_pairs, pairs_path
+from oryon.config import profile_overrides
 from oryon.pipeline import OryonPipeline
 
 PAPER_MATCHING = ["matching.descriptor=visual", "registration.verify=false", "registration.icp=false",
-                  "registration.solver=spectral", "mask_refinement.pose_check=1"]  # one registration
-PAPER = PAPER_MATCHING + ["mask_refine=none", "depth_smoothing_mm=0"]
+                  "registration.solver=spectral", "mask_refinement.pose_check=1"]  # on the default's masks
+PAPER = profile_overrides("paper")
 
 
 def main() -> None:
@@ -50,7 +51,7 @@ def main() -> None:
         pipes["paper matching, default masks"] = OryonPipeline.from_pretrained("lite", overrides=PAPER_MATCHING)
         pipes["paper setting, fp32"] = OryonPipeline.from_pretrained("lite", overrides=PAPER + ["encoder_dtype=fp32"])
         pipes["default matching, the network's masks"] = OryonPipeline.from_pretrained("lite", overrides=["mask_refine=none"])
-        pipes["fast setting"] = OryonPipeline.from_pretrained("lite", overrides=["mask_refine=depth"])
+        pipes["fast setting"] = OryonPipeline.from_pretrained("lite", profile="fast")
         pipes["default, best mask pair only"] = OryonPipeline.from_pretrained(
             "lite", overrides=["mask_refinement.pose_check=1"])
 

@@ -66,6 +66,23 @@ def test_from_pretrained_copies_the_config_and_takes_a_device():
     assert pipe.device.type == "cpu" and next(pipe.model.parameters()).device.type == "cpu"
 
 
+def test_profiles_are_overrides_that_set_can_still_change():
+    from oryon import OryonPipeline
+    from oryon.config import PROFILES, PipelineConfig, apply_overrides, profile_overrides
+    from oryon.errors import OryonInputError
+
+    paper = apply_overrides(PipelineConfig(), profile_overrides("paper"))
+    assert (paper.mask_refine, paper.depth_smoothing_mm, paper.matching.descriptor) == ("none", 0.0, "visual")
+    assert (paper.registration.solver, paper.registration.verify, paper.registration.icp) == ("spectral", False, False)
+    assert apply_overrides(PipelineConfig(), profile_overrides("default")) == PipelineConfig()
+    assert profile_overrides("fast", "pipeline.") == [f"pipeline.{o}" for o in PROFILES["fast"]]
+    with pytest.raises(OryonInputError, match="unknown profile 'quick'; known: default, fast, paper"):
+        profile_overrides("quick")
+    pipe = OryonPipeline.from_pretrained("lite", profile="fast", overrides=["mask_threshold=0.4"])
+    assert pipe.cfg.mask_refine == "depth" and pipe.cfg.mask_threshold == 0.4
+    assert OryonPipeline.from_pretrained("lite", profile="fast", overrides=["mask_refine=joint"]).cfg.mask_refine == "joint"
+
+
 def test_cli_keeps_internal_errors_apart_from_bad_input(monkeypatch):
     """A broken invariant is a bug: it must not be reported as "bad input" with exit code 2."""
     from oryon import cli

@@ -22,10 +22,14 @@ def test_override_lines_and_request_errors():
                                      "overrides": "matching.max_matches=123"})
     cfg = req.config()
     assert (cfg.mask_threshold, cfg.registration.solver, cfg.matching.max_matches) == (0.3, "ransac", 123)
+    paper = EstimateRequest.from_json({"prompt": "mug", "profile": "paper", "solver": "ransac"}).config()
+    assert (paper.mask_refine, paper.registration.solver) == ("none", "ransac")  # the form's field wins
+    assert DemoService().example_defaults()["profiles"]["paper"]["solver"] == "spectral"
     for payload, message in (({"prompt": " "}, "prompt is empty"),
                              ({"prompt": "mug", "mask_threshold": "high"}, "mask threshold must be a number"),
                              ({"prompt": "mug", "anchor": {"depth": {"name": "d.png", "data": "%%%"}}}, "not valid base64"),
-                             ({"prompt": "mug", "overrides": "matching.nope=1"}, "unknown config key")):
+                             ({"prompt": "mug", "overrides": "matching.nope=1"}, "unknown config key"),
+                             ({"prompt": "mug", "profile": "quick"}, "unknown profile")):
         with pytest.raises(OryonInputError, match=message):
             EstimateRequest.from_json(payload).config()
 
@@ -146,6 +150,10 @@ def test_example_pair_in_the_browser_matches_estimate(page, tmp_path):
         return [objects, anchorObject];""")
     assert min(lit) > 200, lit  # both object clouds are visible in the 3D view
     assert service.cache.loads == 1
+    from selenium.webdriver.support.ui import Select
+
+    Select(driver.find_element(By.ID, "profile")).select_by_visible_text("paper")
+    assert driver.find_element(By.ID, "solver").get_attribute("value") == "spectral"  # the profile's, shown
     assert [e for e in driver.get_log("browser") if e["level"] == "SEVERE"] == []  # no script errors
 
 

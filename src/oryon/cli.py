@@ -16,9 +16,16 @@ from pathlib import Path
 from oryon.errors import OryonInputError
 
 
-def _add_overrides(p: argparse.ArgumentParser, example: str = "registration.solver=ransac") -> None:
+def _add_overrides(p: argparse.ArgumentParser, example: str = "registration.solver=ransac",
+                   profile: bool = False) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help=f"override a config field, e.g. --set {example} (repeatable)")
+    if profile:
+        from oryon.config import PROFILES
+
+        p.add_argument("--profile", default=None, choices=list(PROFILES),
+                       help="a named set of pipeline settings, applied before --set: fast (each mask refined on "
+                            "its own, no pose check), paper (the paper's masks, matching and registration)")
 
 
 def pipeline_overrides(overrides: list[str]) -> list[str]:
@@ -85,7 +92,7 @@ def cmd_train(a) -> int:
 def cmd_evaluate(a) -> int:
     from oryon.evaluation.runner import EvalConfig, evaluate
 
-    from oryon.config import apply_overrides
+    from oryon.config import apply_overrides, profile_overrides
 
     from oryon.evaluation.tables import results_table
 
@@ -93,7 +100,7 @@ def cmd_evaluate(a) -> int:
     cfg.pipeline.model = a.model
     if a.solver is not None:
         cfg.pipeline.registration.solver = a.solver
-    cfg = apply_overrides(cfg, pipeline_overrides(a.overrides))
+    cfg = apply_overrides(cfg, profile_overrides(a.profile, "pipeline.") + pipeline_overrides(a.overrides))
     summary = evaluate(a.data, a.out, cfg, split=a.split)
     print(results_table([summary]))
     print(json.dumps({k: summary[k] for k in ("n_pairs", "n_failed", "seconds_per_pair")}))
@@ -172,7 +179,7 @@ def cmd_estimate(a) -> int:
     query = load_view(a.query_rgb, a.query_depth, a.query_intrinsics, a.query_depth_scale, name="query")
     check_prompt(a.prompt)
     model_points, T_m2c_anchor = _model_for_picture(a.model_mesh, a.model_pose_anchor)
-    pipe = OryonPipeline.from_pretrained(a.model, overrides=a.overrides)
+    pipe = OryonPipeline.from_pretrained(a.model, overrides=a.overrides, profile=a.profile)
     result = pipe(anchor, query, a.prompt)
     write_outputs(a.out, anchor, query, a.prompt, result, model_points=model_points, T_m2c_anchor=T_m2c_anchor)
     print(result.summary())
@@ -198,7 +205,7 @@ def cmd_demo(a) -> int:
     from oryon.io import check_output_dir
 
     check_output_dir(a.out)
-    return run_demo(a.out, model=a.model, overrides=a.overrides)
+    return run_demo(a.out, model=a.model, overrides=a.overrides, profile=a.profile)
 
 
 def cmd_report(a) -> int:
@@ -311,7 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default="lite", help="preset name or checkpoint path")
     p.add_argument("--limit", type=int, default=None)
     p.add_argument("--workers", type=int, default=2)
-    _add_overrides(p, "pipeline.matching.max_matches=300")
+    _add_overrides(p, "pipeline.matching.max_matches=300", profile=True)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("table", help="one results table (like the paper's Table 1) from several evaluate runs")
@@ -365,7 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model-mesh", default=None, help="optional object mesh (mm) to draw at the estimated pose")
     p.add_argument("--model-pose-anchor", default=None,
                    help="JSON pose of that mesh in the anchor (4x4, or BOP cam_R_m2c / cam_t_m2c)")
-    _add_overrides(p)
+    _add_overrides(p, profile=True)
     p.set_defaults(func=cmd_estimate)
 
     p = sub.add_parser("import-weights", help="convert the authors' released checkpoint (oryon_best.zip) "
@@ -381,7 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="run the full pipeline on the bundled example pair")
     p.add_argument("--out", default="oryon-demo")
     p.add_argument("--model", default="lite")
-    _add_overrides(p)
+    _add_overrides(p, profile=True)
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("app", help="the browser demo on http://HOST:PORT/ (opens on the bundled example pair)")

@@ -1,6 +1,7 @@
 """Typed configuration: each stage owns a dataclass whose defaults are the paper's values;
 `PipelineConfig` gathers them and `apply_overrides` sets fields from CLI strings like
-``registration.solver=ransac`` or ``matching.max_matches=300``."""
+``registration.solver=ransac`` or ``matching.max_matches=300``. `PROFILES` names sets of such strings
+(``--profile fast``)."""
 from __future__ import annotations
 
 import dataclasses
@@ -31,7 +32,7 @@ class PipelineConfig:
     min_inliers: a registration backed by fewer inlier matches is reported as a failure, not a pose.
     mask_refine: "joint" (default: snap the predicted masks to RGB-D segments, choosing the object in
         both views together, and checking the best pairs by their pose), "depth" (each view on its
-        own, no pose check: the fast setting, 0.6x the default's time per pair and about 0.6x its AR on
+        own, no pose check: `--profile fast`, about 0.7x the default's time per pair and 0.6x its AR on
         unseen objects) or "none" (the paper: the thresholded network mask); `oryon.mask_refine`,
         settings in `mask_refinement`, chosen on the seed-7 validation split (see README). Predicted
         masks only.
@@ -58,6 +59,31 @@ class PipelineConfig:
 
     def __post_init__(self) -> None:
         validate_settings(self)
+
+
+# Named ways to run the pipeline, as data: each is the overrides it stands for, applied before any
+# `--set` (which can still change them). The README's "Results" section has each one's AR and time.
+PROFILES: dict[str, tuple[str, ...]] = {
+    # joint mask refinement with the pose check, FPFH matching, verified registration
+    "default": (),
+    # each view's mask refined on its own and no pose check: within issue 8's time bound (about the
+    # pipeline's time before shape matching), at about 0.6x the default's AR with predicted masks
+    "fast": ("mask_refine=depth",),
+    # the paper's pipeline on this model: the network's masks and visual matches, the training-free
+    # spectral solver (PointDSC's core; the paper's PointDSC needs its weights), no verification, no ICP
+    "paper": ("depth_smoothing_mm=0", "mask_refine=none", "matching.descriptor=visual",
+              "registration.verify=false", "registration.icp=false", "registration.solver=spectral"),
+}
+
+
+def profile_overrides(name: str | None, prefix: str = "") -> list[str]:
+    """The overrides of profile `name` (None: the default's, none), each key behind `prefix` (e.g.
+    "pipeline." for an evaluation config)."""
+    if name is None:
+        return []
+    if name not in PROFILES:
+        raise OryonInputError(f"unknown profile {name!r}; known: {', '.join(PROFILES)}")
+    return [prefix + o for o in PROFILES[name]]
 
 
 def _convert(value: str, typ):

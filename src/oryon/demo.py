@@ -41,14 +41,15 @@ def pose_error(T_est: np.ndarray, T_gt: np.ndarray, centre_a: np.ndarray) -> tup
     return r, t
 
 
-def run_demo(out_dir: str | Path = "oryon-demo", model: str = "lite", overrides: list[str] | None = None) -> int:
+def run_demo(out_dir: str | Path = "oryon-demo", model: str = "lite", overrides: list[str] | None = None,
+             profile: str | None = None) -> int:
     from oryon.pipeline import OryonPipeline, write_outputs
 
     anchor, query, info = load_example()
     prompt = info["prompt"]
     print(f"example pair: prompt {prompt!r}, images {anchor.size[1]}x{anchor.size[0]}")
     t0 = time.perf_counter()
-    pipe = OryonPipeline.from_pretrained(model, overrides=overrides)
+    pipe = OryonPipeline.from_pretrained(model, overrides=overrides, profile=profile)
     t_load = time.perf_counter() - t0
     t0 = time.perf_counter()
     result = pipe(anchor, query, prompt)

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import torch
 
-from oryon.config import PipelineConfig, apply_overrides
+from oryon.config import PipelineConfig, apply_overrides, profile_overrides
 from oryon.data.images import resize_mask, write_mask
 from oryon.data.prompts import check_prompt
 from oryon.data.view import View, depth_unit_hint
@@ -198,16 +198,16 @@ class OryonPipeline:
     @classmethod
     def from_pretrained(cls, name_or_path: str = "lite", cfg: PipelineConfig | None = None,
                         overrides: list[str] | None = None,
-                        device: str | torch.device | None = None) -> "OryonPipeline":
+                        device: str | torch.device | None = None, profile: str | None = None) -> "OryonPipeline":
         """Build from a preset ("lite": the shipped weights; "paper": CLIP + Swin, frozen weights from
         cfg.clip_weights / swin_weights / catseg_weights) or an Oryon .safetensors checkpoint path.
 
-        cfg is copied, never changed; overrides ("section.key=value") and device ("cpu", "cuda:0")
-        apply to the copy.
+        cfg is copied, never changed; the overrides of `profile` (`oryon.config.PROFILES`: "fast",
+        "paper"), then overrides ("section.key=value"), then device ("cpu", "cuda:0") apply to the copy.
         """
         cfg = copy.deepcopy(cfg) if cfg is not None else PipelineConfig()
         cfg.model = name_or_path
-        cfg = apply_overrides(cfg, overrides or [])
+        cfg = apply_overrides(cfg, profile_overrides(profile) + list(overrides or []))
         if device is not None:
             cfg.device = str(device)
         return cls(load_model(cfg), cfg)

@@ -20,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from oryon.config import PipelineConfig, apply_overrides
+from oryon.config import PROFILES, PipelineConfig, apply_overrides, profile_overrides
 from oryon.data.view import View, load_view
 from oryon.demo import example_dir
 from oryon.errors import OryonInputError
@@ -51,6 +51,7 @@ class EstimateRequest:
 
     prompt: str
     model: str = "lite"
+    profile: str | None = None
     mask_threshold: float | None = None
     solver: str | None = None
     overrides: list[str] = field(default_factory=list)
@@ -59,7 +60,7 @@ class EstimateRequest:
 
     @classmethod
     def from_json(cls, obj) -> "EstimateRequest":
-        """Parse the page's JSON: {prompt, model, mask_threshold, solver, overrides: "k=v lines",
+        """Parse the page's JSON: {prompt, model, profile, mask_threshold, solver, overrides: "k=v lines",
         anchor|query: {rgb|depth|intrinsics: {name, data: base64} | null, depth_scale: number | ""}}."""
         if not isinstance(obj, dict):
             raise OryonInputError("the request must be a JSON object")
@@ -74,14 +75,14 @@ class EstimateRequest:
                 raise OryonInputError(f"{side}: expected an object with rgb, depth, intrinsics, depth_scale")
             files[side] = {kind: _upload(part.get(kind), f"{side} {kind}") for kind in FILE_KINDS}
             scales[side] = _optional_float(part.get("depth_scale"), f"{side} depth scale")
-        return cls(prompt=prompt, model=model,
+        return cls(prompt=prompt, model=model, profile=str(obj["profile"]).strip() if obj.get("profile") else None,
                    mask_threshold=_optional_float(obj.get("mask_threshold"), "mask threshold"),
                    solver=str(obj["solver"]).strip() if obj.get("solver") else None,
                    overrides=parse_override_lines(obj.get("overrides") or ""),
                    depth_scales=scales, files=files)
 
     def config(self) -> PipelineConfig:
-        """PipelineConfig of this request: defaults, then the form's settings, then the free overrides."""
+        """PipelineConfig of this request: defaults, then its profile's, the form's settings, the free overrides."""
         cfg = PipelineConfig()
         cfg.model = self.model
         form = []
@@ -89,7 +90,7 @@ class EstimateRequest:
             form.append(f"mask_threshold={self.mask_threshold}")
         if self.solver:
             form.append(f"registration.solver={self.solver}")
-        return apply_overrides(cfg, form + self.overrides)
+        return apply_overrides(cfg, profile_overrides(self.profile) + form + self.overrides)
 
 
 def _upload(value, what: str) -> Upload | None:
@@ -228,8 +229,12 @@ class DemoService:
     def example_defaults(self) -> dict:
         info = read_json(example_dir() / "example.json")
         cfg = PipelineConfig()
-        return {"prompt": info["prompt"], "object": info.get("object"), "model": cfg.model,
-                "mask_threshold": cfg.mask_threshold, "solver": cfg.registration.solver}
+        # the form's fields under each profile, for the page to show when one is chosen
+        profiles = {name: apply_overrides(PipelineConfig(), profile_overrides(name)) for name in PROFILES}
+        return {"prompt": info["prompt"], "object": info.get("object"), "model": cfg.model, "profile": "default",
+                "mask_threshold": cfg.mask_threshold, "solver": cfg.registration.solver,
+                "profiles": {name: {"mask_threshold": c.mask_threshold, "solver": c.registration.solver}
+                             for name, c in profiles.items()}}
 
     def estimate(self, payload) -> dict:
         """Run one request; bad input raises OryonInputError (the server turns it into a message)."""
@@ -260,7 +265,7 @@ class DemoService:
             "pose_json": pose_json,
             "images": {"masks": _data_uri(masks), "matches": _data_uri(matches)},
             "clouds": scene_clouds(anchor, query, result),
-            "settings": cfg.model if not req.overrides else f"{cfg.model}; " + "; ".join(req.overrides),
+            "settings": "; ".join([cfg.model] + [f"profile {req.profile}"] * bool(req.profile) + req.overrides),
         }
         if result.ok:
             points_a = backproject(anchor.depth, anchor.K, result.mask_a)[0]

@@ -29,10 +29,19 @@ async function readView(side) {
   return out;
 }
 
+let profiles = {};
+
 async function loadDefaults() {
   const d = await (await fetch("/api/defaults")).json();
-  $("prompt").value = d.prompt; $("model").value = d.model;
+  $("prompt").value = d.prompt; $("model").value = d.model; $("profile").value = d.profile;
   $("mask_threshold").value = d.mask_threshold; $("solver").value = d.solver;
+  profiles = d.profiles;
+}
+
+// a profile's own threshold and solver, so that the form does not override them unseen
+function showProfile() {
+  const p = profiles[$("profile").value];
+  if (p) { $("mask_threshold").value = p.mask_threshold; $("solver").value = p.solver; }
 }
 
 function showError(message) {
@@ -76,7 +85,8 @@ async function run(event) {
   const t0 = performance.now();
   try {
     const payload = {
-      prompt: $("prompt").value, model: $("model").value, mask_threshold: $("mask_threshold").value,
+      prompt: $("prompt").value, model: $("model").value, profile: $("profile").value,
+      mask_threshold: $("mask_threshold").value,
       solver: $("solver").value, overrides: $("overrides").value,
       anchor: await readView("anchor"), query: await readView("query"),
     };
@@ -111,6 +121,7 @@ function previewOnChange(side) {
 }
 
 $("form").addEventListener("submit", run);
+$("profile").addEventListener("change", showProfile);
 $("back-to-example").addEventListener("click", () => {
   $("form").reset(); $("overrides").value = "";
   for (const input of document.querySelectorAll("input[type=file]")) input.value = "";
