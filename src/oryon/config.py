@@ -66,8 +66,8 @@ class PipelineConfig:
 PROFILES: dict[str, tuple[str, ...]] = {
     # joint mask refinement with the pose check, FPFH matching, verified registration
     "default": (),
-    # each view's mask refined on its own and no pose check: within issue 8's time bound (about the
-    # pipeline's time before shape matching), at about 0.6x the default's AR with predicted masks
+    # each view's mask refined on its own and no pose check: about the time per pair of the pipeline
+    # before shape matching (0.7x the default's), at about 0.6x the default's AR with predicted masks
     "fast": ("mask_refine=depth",),
     # the paper's pipeline on this model: the network's masks and visual matches, the training-free
     # spectral solver (PointDSC's core; the paper's PointDSC needs its weights), no verification, no ICP
