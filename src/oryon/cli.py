@@ -24,8 +24,7 @@ def _add_overrides(p: argparse.ArgumentParser, example: str = "registration.solv
         from oryon.config import PROFILES
 
         p.add_argument("--profile", default=None, choices=list(PROFILES),
-                       help="a named set of pipeline settings, applied before --set: fast (each mask refined on "
-                            "its own, no pose check), paper (the paper's masks, matching and registration)")
+                       help="a named set of pipeline settings (oryon.config.PROFILES), applied before --set")
 
 
 def pipeline_overrides(overrides: list[str]) -> list[str]:

@@ -62,7 +62,7 @@ class PipelineConfig:
 
 
 # Named ways to run the pipeline, as data: each is the overrides it stands for, applied before any
-# `--set` (which can still change them). The README's "Results" section has each one's AR and time.
+# `--set` (which can still change them). The README's "Profiles" paragraph has each one's AR and time.
 PROFILES: dict[str, tuple[str, ...]] = {
     # joint mask refinement with the pose check, FPFH matching, verified registration
     "default": (),

@@ -265,7 +265,7 @@ class DemoService:
             "pose_json": pose_json,
             "images": {"masks": _data_uri(masks), "matches": _data_uri(matches)},
             "clouds": scene_clouds(anchor, query, result),
-            "settings": "; ".join([cfg.model] + [f"profile {req.profile}"] * bool(req.profile) + req.overrides),
+            "settings": "; ".join([cfg.model, *([f"profile {req.profile}"] if req.profile else []), *req.overrides]),
         }
         if result.ok:
             points_a = backproject(anchor.depth, anchor.K, result.mask_a)[0]

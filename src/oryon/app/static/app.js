@@ -33,6 +33,7 @@ let profiles = {};
 
 async function loadDefaults() {
   const d = await (await fetch("/api/defaults")).json();
+  $("profile").replaceChildren(...Object.keys(d.profiles).map((name) => new Option(name)));
   $("prompt").value = d.prompt; $("model").value = d.model; $("profile").value = d.profile;
   $("mask_threshold").value = d.mask_threshold; $("solver").value = d.solver;
   profiles = d.profiles;
