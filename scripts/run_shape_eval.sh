@@ -93,7 +93,7 @@ for s in 0 99; do  # the default without the pose check of the joint mask hypoth
   ev s$s-nopc-pred bench$s --prior predicted --set pipeline.mask_refinement.pose_check=1
   ev n$s-nopc-pred bench$s-noisy --prior predicted --set pipeline.mask_refinement.pose_check=1
 done
-for s in 0 99; do  # each view refined on its own, no pose check (the fast setting); the network's own masks
+for s in 0 99; do  # each view refined on its own, no pose check (--profile fast); the network's own masks
   ev s$s-depth-pred bench$s --prior predicted --set pipeline.mask_refine=depth
   ev n$s-depth-pred bench$s-noisy --prior predicted --set pipeline.mask_refine=depth
   ev s$s-netmask-pred bench$s --prior predicted --set pipeline.mask_refine=none

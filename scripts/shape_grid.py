@@ -27,7 +27,7 @@ SETTINGS = (  # (run name, matching, verification)
     ("pc2cp1", "geometric, a shorter pose check: the best 2 pairs, then 1 counterpart per view (`mask_refinement.pose_check=2 counterpart_candidates=1`)", "yes"),
     ("pc2cp0", "geometric, the best 2 pairs, no counterparts (`mask_refinement.pose_check=2 counterpart_candidates=0`)", "yes"),
     ("nopc", "geometric, no pose check of the mask hypotheses (`mask_refinement.pose_check=1`)", "yes"),
-    ("depth", "geometric, each view's mask refined on its own, no pose check (`mask_refine=depth`, the fast setting)", "yes"),
+    ("depth", "geometric, each view's mask refined on its own, no pose check (`--profile fast`: `mask_refine=depth`)", "yes"),
     ("netmask", "geometric, the network's own masks: no refinement, no pose check (`mask_refine=none`)", "yes"),
     ("geo-noverify", "geometric", "no"),
     ("fused-verify", "fused (network features + FPFH, w = 0.5)", "yes"),
