@@ -31,9 +31,9 @@ from oryon.data.pairs import load_pairs, pairs_path
 from oryon.config import profile_overrides
 from oryon.pipeline import OryonPipeline
 
-PAPER_MATCHING = ["matching.descriptor=visual", "registration.verify=false", "registration.icp=false",
-                  "registration.solver=spectral", "mask_refinement.pose_check=1"]  # on the default's masks
 PAPER = profile_overrides("paper")
+PAPER_MATCHING = [o for o in PAPER if o.startswith(("matching.", "registration."))] + [
+    "mask_refinement.pose_check=1"]  # on the default's masks
 
 
 def main() -> None:

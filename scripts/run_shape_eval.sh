@@ -15,7 +15,7 @@ S11="--set pipeline.mask_refinement.max_segment_mm=600 $S12"  # the session-11 b
 NOCP="--set pipeline.mask_refinement.counterpart_candidates=0 $S11"
 NOCLASS="--set pipeline.mask_refinement.prompt_class_weight=0 $NOCP"
 NOSHAPE="--set pipeline.mask_refinement.prompt_shape_weight=0 --set pipeline.encoder_dtype=fp32 $NOCLASS"
-PAPER="--set pipeline.matching.descriptor=visual $NOV --set pipeline.registration.icp=false --set pipeline.registration.solver=spectral --set pipeline.depth_smoothing_mm=0 --set pipeline.mask_refinement.pose_check=1"
+PAPER="--profile paper --set pipeline.mask_refine=joint --set pipeline.mask_refinement.pose_check=1"  # the paper's matching on our best mask pair
 for s in 0 99; do  # the data, if missing
   [ -f data/bench$s/pairs/test.json ] || $O synth data/bench$s --split test --pairs 200 --seed $s
   [ -f data/bench$s-noisy/pairs/test.json ] || $O synth data/bench$s-noisy --split test --pairs 200 --seed $s --depth-noise

@@ -228,9 +228,9 @@ class DemoService:
 
     def example_defaults(self) -> dict:
         info = read_json(example_dir() / "example.json")
-        cfg = PipelineConfig()
         # the form's fields under each profile, for the page to show when one is chosen
         profiles = {name: apply_overrides(PipelineConfig(), profile_overrides(name)) for name in PROFILES}
+        cfg = profiles["default"]
         return {"prompt": info["prompt"], "object": info.get("object"), "model": cfg.model, "profile": "default",
                 "mask_threshold": cfg.mask_threshold, "solver": cfg.registration.solver,
                 "profiles": {name: {"mask_threshold": c.mask_threshold, "solver": c.registration.solver}
